@@ -1,0 +1,1 @@
+"""The rope tracker (thesis chapter 3 and our default method)."""
