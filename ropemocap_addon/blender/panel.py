@@ -1,0 +1,157 @@
+"""3D View ▸ Sidebar ▸ Rope Mocap: the workflow in five steps, top to bottom.
+
+1 Take (import or pick), 2 Rope Markers (pick at an idle frame), 3 Parameters,
+4 Track, 5 Results. Panels only draw; every action is an operator.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from . import tags
+
+
+class ROPEMOCAP_UL_traces(bpy.types.UIList):
+    """The tracked rope traces with how much of each the tracker had to invent."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
+        row = layout.row(align=True)
+        row.label(text=item.name, icon='OUTLINER_OB_EMPTY')
+        sub = row.row()
+        sub.alignment = 'RIGHT'
+        sub.alert = item.invented_percent > 20.0
+        sub.label(text=f"{item.invented_percent:.1f}%  gap {item.longest_gap}")
+
+
+class ROPEMOCAP_UL_markers(bpy.types.UIList):
+    """The picked rope markers in order along the rope (1 = its higher end at the init frame)."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
+        row = layout.row(align=True)
+        row.label(text=f"{index + 1}. {item.name}")
+        sub = row.row()
+        sub.alignment = 'RIGHT'
+        sub.label(text=f"{item.height:.3f} m")
+
+
+class _RopeMocapPanel:
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "Rope Mocap"
+
+
+class ROPEMOCAP_PT_main(_RopeMocapPanel, bpy.types.Panel):
+    bl_label = "Rope Mocap"
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.ropemocap
+        layout.operator("ropemocap.import_session", text="Import Session...", icon='IMPORT')
+        layout.prop(props, "take")
+        take = props.take
+        if tags.is_take(take):
+            n = sum(1 for ob in take.objects if tags.role_of(ob) == "marker")
+            layout.label(text=f"{n} marker empties", icon='EMPTY_DATA')
+
+
+class ROPEMOCAP_PT_selection(_RopeMocapPanel, bpy.types.Panel):
+    bl_label = "Rope Markers"
+    bl_parent_id = "ROPEMOCAP_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.ropemocap
+        layout.enabled = tags.is_take(props.take)
+        col = layout.column(align=True)
+        col.operator("ropemocap.set_rope_markers", icon='RESTRICT_SELECT_OFF')
+        col.operator("ropemocap.auto_detect_rope", icon='VIEWZOOM')
+        if props.selection_mode == "AUTO":
+            layout.label(text=f"Auto-detect at frame {props.init_frame}", icon='INFO')
+            return
+        n = len(props.rope_markers)
+        if n == 0:
+            layout.label(text="Lasso-select the rope's markers on a still frame", icon='INFO')
+            return
+        row = layout.row()
+        row.label(text=f"{n} markers at frame {props.init_frame}")
+        row.prop(props, "show_order", text="", icon='HIDE_OFF' if props.show_order else 'HIDE_ON')
+        layout.template_list("ROPEMOCAP_UL_markers", "", props, "rope_markers", props, "rope_markers_index", rows=3)
+        layout.operator("ropemocap.select_rope_markers", icon='RESTRICT_SELECT_OFF')
+
+
+class ROPEMOCAP_PT_parameters(_RopeMocapPanel, bpy.types.Panel):
+    bl_label = "Parameters"
+    bl_parent_id = "ROPEMOCAP_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.ropemocap
+        layout.prop(props, "method")
+        layout.prop(props, "online")
+        for auto, value in (("auto_gamma", "gamma_m"), ("auto_max_temp_markers", "max_temp_markers"),
+                            ("auto_init_window", "init_window")):
+            row = layout.row(align=True, heading=props.bl_rna.properties[value].name)
+            row.prop(props, auto, text="Auto", toggle=True)
+            sub = row.row(align=True)
+            sub.active = not getattr(props, auto)
+            sub.prop(props, value, text="")
+        layout.separator()
+        layout.prop(props, "rope_radius")
+        layout.prop(props, "curve_resolution")
+        layout.prop(props, "smooth_curve")
+        layout.prop(props, "build_character")
+
+
+class ROPEMOCAP_PT_track(_RopeMocapPanel, bpy.types.Panel):
+    bl_label = "Track"
+    bl_parent_id = "ROPEMOCAP_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.ropemocap
+        ready = tags.is_take(props.take) and (props.selection_mode == "AUTO" or len(props.rope_markers) >= 3)
+        row = layout.row()
+        row.scale_y = 1.4
+        row.enabled = ready
+        row.operator("ropemocap.track_rope", icon='PLAY')
+        if props.last_report:
+            layout.label(text=props.last_report, icon='CHECKMARK')
+
+
+class ROPEMOCAP_PT_results(_RopeMocapPanel, bpy.types.Panel):
+    bl_label = "Results"
+    bl_parent_id = "ROPEMOCAP_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return len(context.scene.ropemocap.results) > 0
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.ropemocap
+        col = layout.column(align=True)
+        col.label(text=f"{len(props.results)} traces, {props.tracked_frames} frames")
+        col.label(text=f"Invented {props.invented_percent:.1f}%, longest gap {props.longest_gap} frames")
+        if props.character_count or props.noise_points:
+            col.label(text=f"{props.character_count} character trajectories, {props.noise_points} noise points")
+        layout.template_list("ROPEMOCAP_UL_traces", "", props, "results", props, "results_index", rows=4)
+        row = layout.row(align=True)
+        op = row.operator("ropemocap.jump_to_gap", text="Previous Gap", icon='TRIA_LEFT')
+        op.previous = True
+        op = row.operator("ropemocap.jump_to_gap", text="Next Gap", icon='TRIA_RIGHT')
+        op.previous = False
+        layout.operator("ropemocap.select_invented", icon='KEYFRAME')
+
+
+classes = (
+    ROPEMOCAP_UL_traces,
+    ROPEMOCAP_UL_markers,
+    ROPEMOCAP_PT_main,
+    ROPEMOCAP_PT_selection,
+    ROPEMOCAP_PT_parameters,
+    ROPEMOCAP_PT_track,
+    ROPEMOCAP_PT_results,
+)

@@ -1,0 +1,160 @@
+"""The add-on's settings and results for a scene: ``scene.ropemocap``.
+
+One PropertyGroup (plus two small item types for its lists), so the whole
+workflow state is saved with the .blend and restored by undo like any other
+scene setting.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from . import tags
+
+
+def _is_take(_self, collection):
+    return tags.is_take(collection)
+
+
+def _take_changed(self, _context):
+    # the picked markers and the results list belong to one take
+    self.clear_selection()
+    self.clear_results()
+
+
+class ROPEMOCAP_PG_rope_marker(bpy.types.PropertyGroup):
+    """One selected rope marker: the fragment name the capture gave it at the init frame."""
+
+    # `name` (inherited) is the fragment name, e.g. "Unlabeled 1036".
+    height: FloatProperty(name="Height", unit='LENGTH',
+                          description="Height of the marker at the init frame, in metres (Blender Z)")
+
+
+class ROPEMOCAP_PG_trace_result(bpy.types.PropertyGroup):
+    """What the tracker did for one rope trace (trace 0 = the higher end at the init frame)."""
+
+    # `name` (inherited) is the trace empty's name.
+    invented_percent: FloatProperty(
+        name="Invented", subtype='PERCENTAGE', min=0.0, max=100.0,
+        description="Share of frames where this trace had no real marker and the tracker estimated it")
+    longest_gap: IntProperty(
+        name="Longest Gap", min=0,
+        description="Longest run of consecutive estimated (invented) frames of this trace, in frames")
+    trace_object: PointerProperty(type=bpy.types.Object, name="Trace",
+                                  description="The empty that follows this trace")
+
+
+class ROPEMOCAP_PG_scene(bpy.types.PropertyGroup):
+    """Scene settings for tracking a rope in an imported take."""
+
+    # --- 1. the take ---------------------------------------------------------
+    take: PointerProperty(
+        type=bpy.types.Collection, poll=_is_take, name="Take", update=_take_changed,
+        description="The imported capture take (its collection of marker empties) to work on")
+
+    # --- 2. the rope selection ----------------------------------------------
+    selection_mode: EnumProperty(
+        name="Rope Markers", default="SELECTED",
+        items=[("SELECTED", "Selected", "Use the marker empties you selected at the init frame"),
+               ("AUTO", "Auto-detect", "Let the tracker find the rope's markers at the init frame")],
+        description="How the tracker learns which markers belong to the rope")
+    rope_markers: CollectionProperty(type=ROPEMOCAP_PG_rope_marker, name="Rope Markers")
+    rope_markers_index: IntProperty(name="Active Rope Marker", default=0)
+    init_frame: IntProperty(
+        name="Init Frame", default=1,
+        description="Scene frame where the rope markers were picked (the rope should hang still there)")
+    show_order: BoolProperty(
+        name="Show Order", default=True,
+        description="Draw the picked markers' order along the rope in the 3D View")
+
+    # --- 3. parameters ------------------------------------------------------
+    method: EnumProperty(
+        name="Method", default="default",
+        items=[("default", "Default", "This add-on's tracker: the thesis method with better prediction and "
+                                     "gap repair"),
+               ("thesis", "Thesis", "Porter (2012) exactly as published, for comparison")],
+        description="Which tracking method to run")
+    online: BoolProperty(
+        name="Online", default=False,
+        description="Track forward only, frame by frame, as a live system would (as the thesis does). "
+                    "Off: use the whole take, before and after each frame, for better gap repair")
+    auto_gamma: BoolProperty(
+        name="Auto", default=True,
+        description="Choose the search radius from the rope's spacing and the capture rate")
+    gamma_m: FloatProperty(
+        name="Search Radius (γ)", default=0.05, min=0.001, soft_max=0.5, subtype='DISTANCE', unit='LENGTH',
+        precision=3,
+        description="How far, in metres, a marker may be from where a rope point is predicted and still be "
+                    "taken as that rope point")
+    auto_max_temp_markers: BoolProperty(
+        name="Auto", default=True, description="Choose the limit from the init window's length")
+    max_temp_markers: IntProperty(
+        name="Max Temporary Markers", default=5, min=0, soft_max=100,
+        description="While learning the rope (init window), a picked marker missing on more frames than "
+                    "this is dropped from the rope")
+    auto_init_window: BoolProperty(
+        name="Auto", default=True, description="Choose the init window from the capture rate")
+    init_window: IntProperty(
+        name="Init Window", default=30, min=2, soft_max=600, subtype='TIME',
+        description="Frames followed after the init frame to learn the rest spacing between rope markers")
+
+    # --- 4. building --------------------------------------------------------
+    rope_radius: FloatProperty(
+        name="Rope Radius", default=0.005, min=0.0, soft_max=0.05, subtype='DISTANCE', unit='LENGTH',
+        precision=4, description="Thickness of the rope curve (its bevel depth), in metres; 0 draws a line")
+    curve_resolution: IntProperty(
+        name="Resolution", default=4, min=1, max=64,
+        description="Curve points drawn between two rope markers (more is smoother, slower)")
+    smooth_curve: BoolProperty(
+        name="Smooth", default=False,
+        description="Draw the rope as a smooth NURBS through the traces' neighbourhood instead of straight "
+                    "segments from marker to marker")
+    build_character: BoolProperty(
+        name="Character Empties", default=True,
+        description="Also make one empty per character trajectory (the points that are not rope)")
+
+    # --- 5. results ---------------------------------------------------------
+    results: CollectionProperty(type=ROPEMOCAP_PG_trace_result, name="Traces")
+    results_index: IntProperty(name="Active Trace", default=0)
+    tracked_frames: IntProperty(name="Frames", description="Frames in the last tracked take")
+    invented_percent: FloatProperty(
+        name="Invented", subtype='PERCENTAGE',
+        description="Share of all rope samples the tracker had to estimate in the last run")
+    longest_gap: IntProperty(name="Longest Gap", description="Longest invented run of any trace, in frames")
+    character_count: IntProperty(name="Character Trajectories",
+                                 description="Character trajectories found in the last run")
+    noise_points: IntProperty(name="Noise Points", description="Points that were neither rope nor character")
+    last_report: StringProperty(name="Last Run", description="What the last Track Rope did")
+
+    def clear_selection(self):
+        self.rope_markers.clear()
+
+    def clear_results(self):
+        self.results.clear()
+        self.results_index = 0
+        self.tracked_frames = 0
+        self.invented_percent = 0.0
+        self.longest_gap = 0
+        self.character_count = 0
+        self.noise_points = 0
+        self.last_report = ""
+
+
+classes = (ROPEMOCAP_PG_rope_marker, ROPEMOCAP_PG_trace_result, ROPEMOCAP_PG_scene)
+
+
+def register_extra():
+    bpy.types.Scene.ropemocap = PointerProperty(type=ROPEMOCAP_PG_scene)
+
+
+def unregister_extra():
+    del bpy.types.Scene.ropemocap

@@ -1,0 +1,350 @@
+"""Pictures of a take: Workbench renders of chosen frames and a contact sheet.
+
+Empties and armatures do not render, so for each frame we make temporary
+stand-ins: a small octahedron per visible marker empty (grey for the
+character, orange for rope traces), a thin stick per bone of each armature
+(blue), and the rope curve itself gets a round bevel while rendering (red).
+Everything temporary is removed and every render setting put back
+afterwards, so the saved scene is unchanged. Workbench works headless (about
+2 s for a 320 x 240 frame on this kind of CPU machine); EEVEE does not.
+
+The contact sheet is tiled with numpy from the rendered PNGs (read with
+``bpy.data.images.load``) and written by :func:`write_png` (zlib, no PIL).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Vector
+
+from . import tags
+
+#: Object colours (RGBA, Workbench "Object" colour mode).
+COLOURS = {
+    "marker": (0.55, 0.55, 0.55, 1.0),
+    "rope_trace": (1.0, 0.55, 0.1, 1.0),
+    "bone": (0.15, 0.35, 0.9, 1.0),
+    "rope_curve": (0.85, 0.1, 0.1, 1.0),
+}
+BACKGROUND = (0.93, 0.93, 0.93)
+PROXY_ROLE = "render_proxy"
+
+#: octahedron: 6 vertices, 8 triangles (a marker's stand-in)
+_OCTA_VERTS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64)
+_OCTA_FACES = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+
+
+# --- PNG ---------------------------------------------------------------------------
+
+
+def write_png(path, rgba) -> Path:
+    """Write (H, W, 4) uint8 RGBA, first row at the top, as an 8-bit PNG."""
+    rgba = np.ascontiguousarray(rgba, dtype=np.uint8)
+    if rgba.ndim != 3 or rgba.shape[2] != 4:
+        raise ValueError(f"write_png wants (H, W, 4) RGBA, got {rgba.shape}")
+    h, w = rgba.shape[:2]
+    raw = np.concatenate([np.zeros((h, 1), dtype=np.uint8), rgba.reshape(h, w * 4)], axis=1)  # filter 0 per row
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 6, 0, 0, 0))
+    png += chunk(b"IDAT", zlib.compress(raw.tobytes(), 6)) + chunk(b"IEND", b"")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(png)
+    return path
+
+
+def read_image_pixels(path) -> np.ndarray:
+    """(H, W, 4) float32 RGBA of an image file, first row at the top (Blender's loader)."""
+    img = bpy.data.images.load(str(path), check_existing=False)
+    try:
+        w, h = img.size
+        buf = np.empty(w * h * 4, dtype=np.float32)
+        img.pixels.foreach_get(buf)
+    finally:
+        bpy.data.images.remove(img)
+    return buf.reshape(h, w, 4)[::-1].copy()  # Blender's rows run bottom-up
+
+
+def contact_sheet(image_paths, out_path, columns: int | None = None, gutter: int = 4) -> Path:
+    """Tile images (same size) into one PNG, row by row, `gutter` pixels apart."""
+    images = [read_image_pixels(p) for p in image_paths]
+    if not images:
+        raise ValueError("contact_sheet needs at least one image")
+    h, w = images[0].shape[:2]
+    if any(im.shape[:2] != (h, w) for im in images):
+        raise ValueError("contact_sheet: the images differ in size")
+    n = len(images)
+    columns = columns or int(math.ceil(math.sqrt(n)))
+    rows = int(math.ceil(n / columns))
+    sheet = np.ones((rows * h + (rows + 1) * gutter, columns * w + (columns + 1) * gutter, 4), dtype=np.float32)
+    sheet[..., :3] = 1.0
+    for i, im in enumerate(images):
+        r, c = divmod(i, columns)
+        y, x = gutter + r * (h + gutter), gutter + c * (w + gutter)
+        sheet[y:y + h, x:x + w] = im
+    return write_png(out_path, np.clip(np.rint(sheet * 255.0), 0, 255).astype(np.uint8))
+
+
+# --- stand-ins ---------------------------------------------------------------------
+
+
+def _marker_kind(ob) -> str | None:
+    role = tags.role_of(ob)
+    if ob.type != 'EMPTY' or role in (PROXY_ROLE, "rope_hold"):
+        return None
+    return "rope_trace" if role == "rope_trace" else "marker"
+
+
+def _visible_points(scene):
+    """{kind: (P, 3) world positions} of the visible marker empties at the current frame.
+
+    Once a take is tracked, its raw imported markers ("marker") are left out:
+    the character set and the rope traces show the same points, sorted.
+    """
+    out: dict[str, list] = {"marker": [], "rope_trace": []}
+    tracked = {tags.take_of(ob) for ob in scene.objects
+               if tags.role_of(ob) in ("character_marker", "rope_trace")}
+    for ob in scene.objects:
+        kind = _marker_kind(ob)
+        if kind is None or ob.hide_viewport or ob.hide_render or ob.hide_get():
+            continue
+        if tags.role_of(ob) == "marker" and tags.take_of(ob) in tracked:
+            continue
+        out[kind].append(tuple(ob.matrix_world.translation))
+    return {k: np.asarray(v, dtype=np.float64).reshape(-1, 3) for k, v in out.items()}
+
+
+def _bone_segments(scene):
+    """(B, 2, 3) world head/tail of every bone of every visible armature at the current frame."""
+    segs = []
+    for ob in scene.objects:
+        if ob.type != 'ARMATURE' or ob.hide_render or ob.hide_get():
+            continue
+        mw = ob.matrix_world
+        for pb in ob.pose.bones:
+            segs.append((tuple(mw @ pb.head), tuple(mw @ pb.tail)))
+    return np.asarray(segs, dtype=np.float64).reshape(-1, 2, 3)
+
+
+def _proxy_object(scene, name, verts, faces, colour):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts.tolist(), [], faces.tolist())
+    ob = bpy.data.objects.new(name, mesh)
+    ob.color = colour
+    tags.tag(ob, PROXY_ROLE)
+    tags.tag(mesh, PROXY_ROLE)
+    scene.collection.objects.link(ob)
+    return ob
+
+
+def _octahedra(points, radius):
+    verts = (points[:, None, :] + radius * _OCTA_VERTS[None]).reshape(-1, 3)
+    faces = (_OCTA_FACES[None] + 6 * np.arange(len(points))[:, None, None]).reshape(-1, 3)
+    return verts, faces
+
+
+def _sticks(segments, radius):
+    """Square prisms along each segment: 8 vertices, 6 quads (as 12 triangles) each."""
+    verts, faces = [], []
+    for a, b in segments:
+        axis = b - a
+        length = np.linalg.norm(axis)
+        if length < 1e-9:
+            continue
+        axis /= length
+        helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        u = np.cross(axis, helper)
+        u /= np.linalg.norm(u)
+        v = np.cross(axis, u)
+        ring = np.array([u + v, u - v, -u - v, -u + v]) * radius
+        base = len(verts)
+        verts.extend(list(a + ring) + list(b + ring))
+        for k in range(4):
+            k1 = (k + 1) % 4
+            faces.append([base + k, base + k1, base + 4 + k1])
+            faces.append([base + k, base + 4 + k1, base + 4 + k])
+    return np.asarray(verts, dtype=np.float64).reshape(-1, 3), np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+
+
+def make_stand_ins(scene, marker_radius=0.02, bone_radius=0.012) -> list:
+    """Temporary renderable objects for the current frame (see the module docstring)."""
+    made = []
+    for kind, pts in _visible_points(scene).items():
+        if len(pts):
+            verts, faces = _octahedra(pts, marker_radius if kind == "marker" else marker_radius * 0.8)
+            made.append(_proxy_object(scene, f"_ropemocap_{kind}", verts, faces, COLOURS[kind]))
+    segs = _bone_segments(scene)
+    if len(segs):
+        verts, faces = _sticks(segs, bone_radius)
+        if len(verts):
+            made.append(_proxy_object(scene, "_ropemocap_bones", verts, faces, COLOURS["bone"]))
+    return made
+
+
+def remove_stand_ins(objects) -> None:
+    for ob in objects:
+        mesh = ob.data
+        bpy.data.objects.remove(ob)
+        if mesh is not None and mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
+
+
+# --- camera ------------------------------------------------------------------------
+
+
+def scene_bounds(scene, frames) -> tuple[np.ndarray, float]:
+    """Centre (3,) and radius (metres) of everything drawn over `frames`."""
+    pts = []
+    for frame in frames:
+        scene.frame_set(int(frame))
+        for arr in _visible_points(scene).values():
+            pts.append(arr)
+        segs = _bone_segments(scene)
+        pts.append(segs.reshape(-1, 3))
+        for ob in scene.objects:
+            if ob.type == 'CURVE' and not ob.hide_render:
+                pts.append(np.array([ob.matrix_world @ Vector(c) for c in ob.bound_box]))
+    pts = np.concatenate([p for p in pts if len(p)]) if any(len(p) for p in pts) else np.zeros((1, 3))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return (lo + hi) / 2.0, max(float(np.linalg.norm(hi - lo)) / 2.0, 0.25)
+
+
+def framing_camera(scene, frames, direction=(0.9, -1.6, 0.7), bounds=None):
+    """A temporary camera looking at everything drawn over `frames` from front-right, above."""
+    centre, radius = bounds if bounds is not None else scene_bounds(scene, frames)
+    cam_data = bpy.data.cameras.new("_ropemocap_camera")
+    cam = bpy.data.objects.new("_ropemocap_camera", cam_data)
+    tags.tag(cam, PROXY_ROLE)
+    scene.collection.objects.link(cam)
+    aspect = scene.render.resolution_y / scene.render.resolution_x
+    half = math.atan(math.tan(cam_data.angle / 2.0) * min(1.0, aspect))  # the narrower half-angle
+    dist = radius / math.sin(half) * 1.05
+    d = Vector(direction).normalized()
+    cam.location = Vector(centre) + d * dist
+    cam.rotation_euler = (-d).to_track_quat('-Z', 'Y').to_euler()
+    cam_data.clip_end = dist * 4 + 10
+    return cam
+
+
+# --- render ------------------------------------------------------------------------
+
+
+def _remember(scene):
+    r = scene.render
+    return {"engine": r.engine, "x": r.resolution_x, "y": r.resolution_y, "pct": r.resolution_percentage,
+            "path": r.filepath, "fmt": r.image_settings.file_format, "camera": scene.camera,
+            "frame": scene.frame_current, "color_type": scene.display.shading.color_type,
+            "light": scene.display.shading.light, "world": scene.world,
+            "view": scene.view_settings.view_transform}
+
+
+def _restore(scene, saved):
+    r = scene.render
+    r.engine, r.resolution_x, r.resolution_y = saved["engine"], saved["x"], saved["y"]
+    r.resolution_percentage, r.filepath = saved["pct"], saved["path"]
+    r.image_settings.file_format = saved["fmt"]
+    scene.camera = saved["camera"]
+    scene.display.shading.color_type = saved["color_type"]
+    scene.display.shading.light = saved["light"]
+    scene.world = saved["world"]
+    scene.view_settings.view_transform = saved["view"]
+    scene.frame_set(saved["frame"])
+
+
+def _bevel_curves(scene, depth):
+    """Give visible curves a round bevel of at least `depth` while rendering (a 5 mm rope is
+    under a pixel in a 320 x 240 picture of a whole take); returns what to put back."""
+    changed = []
+    for ob in scene.objects:
+        if ob.type == 'CURVE' and not ob.hide_render:
+            changed.append((ob, ob.data.bevel_depth, tuple(ob.color)))
+            ob.data.bevel_depth = max(ob.data.bevel_depth, depth)
+            ob.color = COLOURS["rope_curve"]
+    return changed
+
+
+def render_frames(context, frames, out_dir, *, resolution=(320, 240), prefix="frame",
+                  use_scene_camera: bool = False) -> list[Path]:
+    """Render `frames` (scene frames) with Workbench to ``out_dir/<prefix>_<frame>.png``.
+
+    A temporary camera frames everything drawn over these frames, unless
+    `use_scene_camera` and the scene has one. Returns the PNG paths.
+    """
+    scene = context.scene
+    frames = [int(f) for f in frames]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    saved = _remember(scene)
+    made_camera = None
+    world = None
+    bevels = []
+    paths = []
+    try:
+        r = scene.render
+        r.engine = 'BLENDER_WORKBENCH'
+        r.resolution_x, r.resolution_y = int(resolution[0]), int(resolution[1])
+        r.resolution_percentage = 100
+        r.image_settings.file_format = 'PNG'
+        scene.display.shading.light = 'STUDIO'
+        scene.display.shading.color_type = 'OBJECT'
+        scene.view_settings.view_transform = 'Standard'  # colours as given, not tone-mapped
+        world = bpy.data.worlds.new("_ropemocap_world")
+        world.color = BACKGROUND
+        scene.world = world
+        bounds = scene_bounds(scene, frames)
+        # metres per pixel at the scene's centre: stand-ins a few pixels wide whatever the take's extent
+        size = 2.2 * bounds[1] / min(r.resolution_x, r.resolution_y)
+        if not (use_scene_camera and scene.camera is not None):
+            made_camera = framing_camera(scene, frames, bounds=bounds)
+            scene.camera = made_camera
+        bevels = _bevel_curves(scene, depth=1.2 * size)
+        for frame in frames:
+            scene.frame_set(frame)
+            stand_ins = make_stand_ins(scene, marker_radius=2.0 * size, bone_radius=1.0 * size)
+            try:
+                path = out_dir / f"{prefix}_{frame:05d}.png"
+                r.filepath = str(path)
+                bpy.ops.render.render(write_still=True)
+                paths.append(path)
+            finally:
+                remove_stand_ins(stand_ins)
+    finally:
+        for ob, depth, colour in bevels:
+            ob.data.bevel_depth = depth
+            ob.color = colour
+        _restore(scene, saved)
+        if made_camera is not None:
+            cam_data = made_camera.data
+            bpy.data.objects.remove(made_camera)
+            bpy.data.cameras.remove(cam_data)
+        if world is not None:
+            bpy.data.worlds.remove(world)
+    return paths
+
+
+def pick_frames(first: int, last: int, count: int = 6) -> list[int]:
+    """`count` scene frames spread evenly over [first, last] (ends included)."""
+    if last <= first or count <= 1:
+        return [int(first)]
+    return sorted({int(round(f)) for f in np.linspace(first, last, count)})
+
+
+def preview(context, out_dir, frames=None, *, resolution=(320, 240), prefix="frame", columns=None):
+    """Render frames (default: 6 spread over the scene range) and their contact sheet.
+
+    Returns (frame PNG paths, contact sheet path ``out_dir/<prefix>_sheet.png``).
+    """
+    scene = context.scene
+    frames = frames or pick_frames(scene.frame_start, scene.frame_end)
+    paths = render_frames(context, frames, out_dir, resolution=resolution, prefix=prefix)
+    sheet = contact_sheet(paths, Path(out_dir) / f"{prefix}_sheet.png", columns=columns)
+    return paths, sheet

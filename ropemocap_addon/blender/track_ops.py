@@ -1,0 +1,531 @@
+"""The tracking workflow's operators: pick the rope markers, track, look at the gaps.
+
+The work is in plain functions (`pick_rope_markers`, `prepare`, `finish`), the
+operators only pass the user's context and report; problems the user can
+fix raise UserError, become one ERROR report and leave the scene unchanged.
+Track Rope runs the tracker in a worker thread with a progress bar and
+Esc to cancel when there is a window (modal), and in-line otherwise (scripts,
+background mode); the tracker is pure numpy and touches no Blender data, so
+only the build after it runs on Blender's thread.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty
+
+from ..core.errors import CommandError
+from ..core.tracker import chain
+from ..core.tracker.api import INVENTED, RopeSelection, TrackParams
+from . import anim_keys, build_character, build_rope, marker_slots, session_store, tags, timeline
+from .import_session import to_blender
+
+MIN_ROPE_MARKERS = 3
+
+
+class UserError(Exception):
+    """A problem the user can fix; the message says what to do."""
+
+
+def _take(context):
+    take = context.scene.ropemocap.take
+    if not tags.is_take(take):
+        raise UserError("no take chosen: import a capture file (File > Import > Rope Mocap Session) "
+                        "or pick an imported take in the Rope Mocap panel")
+    return take
+
+
+def _frame_index(session, options, scene_frame):
+    k = timeline.frame_index_at(session.frame_numbers, options["start_frame"], scene_frame)
+    if k is None:
+        first = int(timeline.scene_frames(session.frame_numbers[:1], options["start_frame"])[0])
+        last = first + int(session.frame_numbers[-1] - session.frame_numbers[0])
+        raise UserError(f"frame {scene_frame} is not a frame of the take (it covers frames {first}-{last}): "
+                        "go to a frame inside the take")
+    return k
+
+
+# --- 2. the rope selection --------------------------------------------------------------------------
+
+def pick_rope_markers(context, objects):
+    """Store the rope markers among `objects` at the current frame in scene.ropemocap.
+
+    Returns (fragment names in rope order, names of the empties left out because
+    they show no marker at this frame, number of objects that are not markers of
+    the take). Raises UserError when fewer than MIN_ROPE_MARKERS remain.
+    """
+    scene = context.scene
+    take = _take(context)
+    session, options = session_store.load(take)
+    frame = scene.frame_current
+    k = _frame_index(session, options, frame)
+    markers = [ob for ob in objects if tags.role_of(ob) == "marker" and tags.take_of(ob) == take]
+    others = len(objects) - len(markers)
+    lanes = session_store.fragment_lanes(take)
+    # the fragment each selected empty shows at this frame (an empty may show several over the take)
+    showing = marker_slots.fragment_at(session, lanes, k)
+    lo, hi = int(session.offsets[k]), int(session.offsets[k + 1])
+    position_of = {int(i): lo + n for n, i in enumerate(session.fragment_ids[lo:hi]) if i >= 0}
+    present, absent, rows = [], [], []
+    for ob in markers:
+        frag = showing.get(int(ob.get("ropemocap_lane", -1)))
+        if frag is None:
+            absent.append(ob.name)
+        else:
+            present.append(session.fragment_names[frag])
+            rows.append(position_of[frag])
+    if len(present) < MIN_ROPE_MARKERS:
+        detail = f" ({len(absent)} selected empties have no marker at frame {frame})" if absent else ""
+        raise UserError(f"{len(present)} rope marker(s) selected at frame {frame}{detail}: lasso-select at "
+                        f"least {MIN_ROPE_MARKERS} visible marker empties of the take '{take.name}' on a frame "
+                        "where the rope hangs still")
+    heights = to_blender(session.points[rows], options)[:, 2]
+    # Along the rope, from the higher end: the order the tracker gives its traces (trace 0 first).
+    file_points = session.points[rows].astype(np.float64)
+    order = chain.orient_high_end_first(chain.chain_order(file_points), file_points, session.up_index)
+    props = scene.ropemocap
+    props.rope_markers.clear()
+    for i in order:
+        item = props.rope_markers.add()
+        item.name = present[i]
+        item.height = float(heights[i])
+    props.init_frame = frame
+    props.selection_mode = "SELECTED"
+    return [present[i] for i in order], absent, others
+
+
+class ROPEMOCAP_OT_set_rope_markers(bpy.types.Operator):
+    """Use the selected marker empties, at the current frame, as the rope's markers"""
+
+    bl_idname = "ropemocap.set_rope_markers"
+    bl_label = "Set Rope Markers from Selection"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        try:
+            names, absent, others = pick_rope_markers(context, list(context.selected_objects))
+        except (UserError, LookupError) as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        frame = context.scene.frame_current
+        if absent:
+            listed = ", ".join(absent[:5]) + (" ..." if len(absent) > 5 else "")
+            self.report({'WARNING'}, f"{len(absent)} selected empties have no marker at frame {frame} and were "
+                                     f"left out: {listed}")
+        if others:
+            self.report({'WARNING'}, f"{others} selected objects are not marker empties of this take: ignored")
+        self.report({'INFO'}, f"{len(names)} rope markers set at frame {frame}, in order along the rope from "
+                              "its higher end")
+        return {'FINISHED'}
+
+
+class ROPEMOCAP_OT_select_rope_markers(bpy.types.Operator):
+    """Select the marker empties stored as the rope's markers (and go to their frame)"""
+
+    bl_idname = "ropemocap.select_rope_markers"
+    bl_label = "Select Rope Markers"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        props = context.scene.ropemocap
+        try:
+            take = _take(context)
+        except UserError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        try:
+            session, options = session_store.load(take)
+            k = _frame_index(session, options, props.init_frame)
+            lanes = session_store.fragment_lanes(take)
+        except (UserError, LookupError) as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        wanted = marker_slots.empties_showing(take, session, lanes, [m.name for m in props.rope_markers], k)
+        context.scene.frame_set(props.init_frame)
+        view_layer = context.view_layer
+        for ob in take.all_objects:
+            if ob.name in view_layer.objects:
+                ob.select_set(False)
+        found = 0
+        for ob in wanted:
+            if ob is not None and ob.name in view_layer.objects:
+                ob.select_set(True)
+                found += 1
+        self.report({'INFO'}, f"{found} rope markers selected at frame {props.init_frame}")
+        return {'FINISHED'}
+
+
+def detect_rope_markers(context):
+    """Find the rope at the current frame with the tracker's detector, select and store its markers.
+
+    Returns (fragment names in rope order, the detector's note), or None when
+    this tracker build has no separate detector (then Track Rope detects).
+    Raises UserError when the detector is unsure (its message says why).
+    """
+    take = _take(context)
+    session, options = session_store.load(take)
+    k = _frame_index(session, options, context.scene.frame_current)
+    try:
+        from ..core.tracker.params import resolve
+        from ..core.tracker.selection import detect_rope
+    except ImportError:
+        return None
+    res = resolve(params_from(context.scene.ropemocap), session.fps, session.metres_per_unit, session.n_frames - k)
+    try:
+        point_indices, note = detect_rope(session, k, res)
+    except CommandError as exc:
+        raise UserError(str(exc)) from exc
+    lanes = session_store.fragment_lanes(take)
+    by_lane = marker_slots.objects_by_lane(take)
+    found = [by_lane.get(int(lanes[session.fragment_ids[i]])) for i in point_indices if session.fragment_ids[i] >= 0]
+    found = [ob for ob in found if ob is not None]
+    names, _absent, _others = pick_rope_markers(context, found)
+    view_layer = context.view_layer
+    for ob in take.all_objects:
+        if ob.name in view_layer.objects:
+            ob.select_set(ob in found)
+    return names, note
+
+
+class ROPEMOCAP_OT_auto_detect_rope(bpy.types.Operator):
+    """Find the rope's markers automatically at the current frame (the rope should hang or lie still)"""
+
+    bl_idname = "ropemocap.auto_detect_rope"
+    bl_label = "Auto-detect Rope"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        props = context.scene.ropemocap
+        try:
+            found = detect_rope_markers(context)
+        except (UserError, LookupError) as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        if found is None:
+            props.selection_mode = "AUTO"
+            props.rope_markers.clear()
+            props.init_frame = context.scene.frame_current
+            self.report({'INFO'}, f"Track Rope will find the rope by itself at frame {props.init_frame}")
+            return {'FINISHED'}
+        names, note = found
+        self.report({'INFO'}, f"Found {len(names)} rope markers at frame {props.init_frame} (selected): {note}")
+        return {'FINISHED'}
+
+
+# --- 4. tracking ------------------------------------------------------------------------------------
+
+def _tracker():
+    try:
+        from ..core import tracker
+        return tracker.track, getattr(tracker, "Cancelled", None)
+    except (ImportError, AttributeError) as exc:
+        raise UserError(f"the rope tracker is not available in this build ({exc})") from exc
+
+
+def params_from(props) -> TrackParams:
+    """TrackParams from the panel's settings (Auto -> None: the tracker chooses)."""
+    return TrackParams(
+        method=props.method,
+        online=props.online,
+        gamma_m=None if props.auto_gamma else float(props.gamma_m),
+        max_temp_markers=None if props.auto_max_temp_markers else int(props.max_temp_markers),
+        init_window=None if props.auto_init_window else int(props.init_window),
+    )
+
+
+class TrackJob:
+    """Everything the tracker needs, gathered on Blender's thread; run() needs no bpy."""
+
+    def __init__(self, take, session, options, selection, init_frame_number, params):
+        self.take_name = take.name
+        self.session = session
+        self.options = options
+        self.selection = selection
+        self.init_frame_number = init_frame_number
+        self.params = params
+        self.fraction = 0.0
+        self.cancel = False
+        self.result = None
+        self.error = None
+        self.cancelled = False
+
+    def progress(self, fraction):
+        self.fraction = float(fraction)
+        return not self.cancel
+
+    def run(self):
+        """Run the tracker; sets result, or error (message) / cancelled."""
+        cancelled_type = None
+        try:
+            track, cancelled_type = _tracker()
+            self.result = track(self.session, self.selection, self.init_frame_number, self.params,
+                                progress=self.progress)
+        except Exception as exc:  # noqa: BLE001 - the tracker's failures are shown to the user
+            if type(exc).__name__ == "Cancelled" or (cancelled_type is not None and isinstance(exc, cancelled_type)):
+                self.cancelled = True
+            elif isinstance(exc, UserError | CommandError | ValueError | LookupError):
+                self.error = f"tracking failed: {exc}"
+            else:
+                self.error = f"tracking failed unexpectedly ({type(exc).__name__}: {exc}); nothing was changed"
+
+
+def prepare(context) -> TrackJob:
+    """Gather the take, its session and the selection; UserError when something is missing."""
+    props = context.scene.ropemocap
+    take = _take(context)
+    try:
+        session, options = session_store.load(take)
+    except LookupError as exc:
+        raise UserError(str(exc)) from exc
+    k = _frame_index(session, options, props.init_frame)
+    if props.selection_mode == "AUTO":
+        selection = RopeSelection(kind="auto")
+    else:
+        names = [m.name for m in props.rope_markers]
+        if len(names) < MIN_ROPE_MARKERS:
+            raise UserError(f"{len(names)} rope markers set: select at least {MIN_ROPE_MARKERS} rope marker "
+                            "empties on an idle frame and press Set Rope Markers from Selection "
+                            "(or use Auto-detect Rope)")
+        lo, hi = int(session.offsets[k]), int(session.offsets[k + 1])
+        index_of = {session.fragment_names[i]: lo + n for n, i in enumerate(session.fragment_ids[lo:hi]) if i >= 0}
+        missing = [n for n in names if n not in index_of]
+        if missing:
+            raise UserError(f"rope markers {', '.join(missing[:5])} have no sample at frame {props.init_frame}: "
+                            "set the rope markers again")
+        selection = RopeSelection(kind="ids", names=names,
+                                  point_indices=np.array([index_of[n] for n in names], dtype=np.int64))
+    return TrackJob(take, session, options, selection, int(session.frame_numbers[k]), params_from(props))
+
+
+def finish(context, job: TrackJob) -> str:
+    """Build the rope (and character) objects from a finished job; returns the report line."""
+    props = context.scene.ropemocap
+    take = bpy.data.collections.get(job.take_name)
+    if not tags.is_take(take):
+        raise UserError(f"the take '{job.take_name}' was removed or renamed while tracking: track it again")
+    result = job.result
+    build_rope.build(context, take, result, job.options, radius=props.rope_radius,
+                     resolution=props.curve_resolution, smooth=props.smooth_curve)
+    n_char = noise = 0
+    if props.build_character:
+        _coll, n_char, noise = build_character.build(context, take, job.session, result, job.options)
+    else:
+        tags.remove_owned(build_character.ROLES, take)
+    percent, longest = build_rope.trace_stats(result)
+    props.clear_results()
+    for j, ob in enumerate(_trace_objects(take)):
+        item = props.results.add()
+        item.name = ob.name
+        item.invented_percent = float(percent[j])
+        item.longest_gap = int(longest[j])
+        item.trace_object = ob
+    total = float((result.rope_status == INVENTED).mean() * 100.0) if result.rope_status.size else 0.0
+    props.tracked_frames = len(result.frame_numbers)
+    props.invented_percent = total
+    props.longest_gap = int(longest.max(initial=0))
+    props.character_count = n_char
+    props.noise_points = noise
+    worst = int(np.argmax(longest)) if len(longest) else 0
+    line = (f"Tracked {result.n_traces} rope traces over {len(result.frame_numbers)} frames: "
+            f"{total:.1f}% invented, longest gap {props.longest_gap} frames"
+            + (f" ({build_rope.trace_name(take.name, worst)})" if len(longest) else ""))
+    if props.build_character:
+        line += f"; {n_char} character trajectories, {noise} noise points left out"
+    props.last_report = line
+    context.scene.frame_set(context.scene.frame_current)
+    return line
+
+
+class ROPEMOCAP_OT_track_rope(bpy.types.Operator):
+    """Separate the rope from the character: follow the rope markers through the take and build the rope"""
+
+    bl_idname = "ropemocap.track_rope"
+    bl_label = "Track Rope"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    _job = None
+    _thread = None
+    _timer = None
+
+    def _report_job(self, context, job):
+        if job.cancelled:
+            self.report({'WARNING'}, "Track Rope cancelled: nothing was changed")
+            return {'CANCELLED'}
+        if job.error:
+            self.report({'ERROR'}, job.error)
+            return {'CANCELLED'}
+        try:
+            line = finish(context, job)
+        except UserError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        for note in getattr(job.result, "notes", []):
+            self.report({'INFO'}, f"tracker: {note}")
+        self.report({'INFO'}, line)
+        return {'FINISHED'}
+
+    def execute(self, context):
+        try:
+            job = prepare(context)
+        except UserError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        update = job.progress
+
+        def progress(fraction):
+            wm.progress_update(fraction)
+            return update(fraction)
+
+        job.progress = progress
+        try:
+            job.run()
+        finally:
+            wm.progress_end()
+        return self._report_job(context, job)
+
+    def invoke(self, context, event):
+        if context.window is None:
+            return self.execute(context)
+        try:
+            job = prepare(context)
+        except UserError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self._job = job
+        self._thread = threading.Thread(target=job.run, name="ropemocap-track", daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0.0, 1.0)
+        wm.modal_handler_add(self)
+        context.workspace.status_text_set("Tracking the rope...  Esc: cancel")
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == 'ESC' and event.value == 'PRESS':
+            job.cancel = True
+        if event.type != 'TIMER':
+            return {'RUNNING_MODAL'} if event.type == 'ESC' else {'PASS_THROUGH'}
+        wm = context.window_manager
+        wm.progress_update(job.fraction)
+        context.workspace.status_text_set(f"Tracking the rope: {job.fraction * 100:.0f}%   Esc: cancel")
+        if self._thread.is_alive():
+            return {'PASS_THROUGH'}
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+        return self._report_job(context, job)
+
+
+# --- 5. results -------------------------------------------------------------------------------------
+
+def _trace_objects(take):
+    objs = [ob for ob in bpy.data.objects if tags.role_of(ob) == "rope_trace" and tags.take_of(ob) == take]
+    return sorted(objs, key=lambda ob: ob.get("ropemocap_trace", 0))
+
+
+def invented_intervals(ob):
+    """Scene-frame intervals [start, stop) where trace empty `ob` is invented, from its keyed mark."""
+    fc = anim_keys.find_fcurve(ob, '["ropemocap_invented"]')
+    if fc is None:
+        return []
+    frames, values = anim_keys.read_keys(fc)
+    end = np.inf
+    stops = np.r_[frames[1:], end]
+    return [(float(a), float(b)) for a, b, v in zip(frames, stops, values, strict=True) if v > 0.5]
+
+
+class ROPEMOCAP_OT_jump_to_gap(bpy.types.Operator):
+    """Go to the next (or previous) frame where a rope trace starts being invented"""
+
+    bl_idname = "ropemocap.jump_to_gap"
+    bl_label = "Jump to Gap"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    previous: BoolProperty(name="Previous", default=False, description="Jump backwards instead of forwards")
+    only_active: BoolProperty(name="Active Trace Only", default=False,
+                              description="Only the trace chosen in the results list")
+
+    def execute(self, context):
+        props = context.scene.ropemocap
+        try:
+            take = _take(context)
+        except UserError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        objs = _trace_objects(take)
+        if self.only_active and 0 <= props.results_index < len(props.results):
+            active = props.results[props.results_index].trace_object
+            objs = [active] if active is not None else []
+        starts = sorted({int(a) for ob in objs for a, _b in invented_intervals(ob)})
+        now = context.scene.frame_current
+        target = ([f for f in starts if f < now][-1:] if self.previous else [f for f in starts if f > now][:1])
+        if not target:
+            self.report({'INFO'}, f"no gap {'before' if self.previous else 'after'} frame {now}")
+            return {'CANCELLED'}
+        context.scene.frame_set(target[0])
+        return {'FINISHED'}
+
+
+class ROPEMOCAP_OT_select_invented(bpy.types.Operator):
+    """Select the rope traces' keyframes on invented frames (see them in the Dope Sheet and Graph Editor)"""
+
+    bl_idname = "ropemocap.select_invented"
+    bl_label = "Select Invented Frames"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    only_active: BoolProperty(name="Active Trace Only", default=False,
+                              description="Only the trace chosen in the results list")
+    mode: EnumProperty(name="Mode", default="SET",
+                       items=[("SET", "Set", "Select the invented keys only"),
+                              ("EXTEND", "Extend", "Add the invented keys to the selection")])
+
+    def execute(self, context):
+        props = context.scene.ropemocap
+        try:
+            take = _take(context)
+        except UserError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        objs = _trace_objects(take)
+        if self.only_active and 0 <= props.results_index < len(props.results):
+            active = props.results[props.results_index].trace_object
+            objs = [active] if active is not None else []
+        selected = 0
+        for ob in objs:
+            intervals = invented_intervals(ob)
+            for index in range(3):
+                fc = anim_keys.find_fcurve(ob, "location", index)
+                if fc is None:
+                    continue
+                frames, _values = anim_keys.read_keys(fc)
+                hit = np.zeros(len(frames), dtype=bool)
+                for a, b in intervals:
+                    hit |= (frames >= a) & (frames < b)
+                if self.mode == "EXTEND":
+                    old = np.zeros(len(frames), dtype=bool)
+                    fc.keyframe_points.foreach_get("select_control_point", old)
+                    hit |= old
+                fc.keyframe_points.foreach_set("select_control_point", hit)
+                if index == 0:
+                    selected += int(hit.sum())
+            if ob.name in context.view_layer.objects:
+                ob.select_set(bool(intervals) or (self.mode == "EXTEND" and ob.select_get()))
+        self.report({'INFO'}, f"{selected} invented frames selected on {len(objs)} rope traces")
+        return {'FINISHED'}
+
+
+classes = (
+    ROPEMOCAP_OT_set_rope_markers,
+    ROPEMOCAP_OT_select_rope_markers,
+    ROPEMOCAP_OT_auto_detect_rope,
+    ROPEMOCAP_OT_track_rope,
+    ROPEMOCAP_OT_jump_to_gap,
+    ROPEMOCAP_OT_select_invented,
+)

@@ -1,0 +1,152 @@
+"""Character and noise: link every point the rope did not take into character trajectories.
+
+1. *Pieces*: the tracklets (fragment IDs or our frame links) cut wherever the
+   rope took a point, so a piece is a run of consecutive frames of one marker.
+2. *Joins*: a piece ending at frame e is joined to a piece starting at frame
+   s, e < s ≤ e + char_gap_frames, when the start lies within
+   tol + ½·a_max·(gap time)² of the end's constant-velocity extrapolation (and
+   the same holds backwards from the start). Joins are one-to-one, cheapest
+   first, so a trajectory never has two points in one frame.
+3. *Ids*: the joined chains are numbered 0..C−1 by their first frame (then by
+   their first point), so ids are stable for a given input.
+4. *Noise*: a chain shorter than noise_frames whose every point is further
+   than noise_distance from every other non-rope point of its frame is noise
+   (−1): a reflection off the rope, a stray light, not a body marker.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .tracklets import Tracklets
+
+
+def _greedy_pairs(a_idx, b_idx, cost, n_a, n_b):
+    """One-to-one selection of (a, b) pairs by increasing cost -> (n_a,) successor, -1 none."""
+    succ = np.full(n_a, -1, dtype=np.int64)
+    if len(cost) == 0:
+        return succ
+    by = np.argsort(cost, kind="stable")
+    used_b = np.zeros(n_b, dtype=bool)
+    for ia, ib in zip(a_idx[by].tolist(), b_idx[by].tolist(), strict=True):
+        if succ[ia] < 0 and not used_b[ib]:
+            succ[ia] = ib
+            used_b[ib] = True
+    return succ
+
+
+def link_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarray, res) -> np.ndarray:
+    """(N,) int32 point_track: character id per non-rope point, -1 noise, -2 rope points."""
+    n = len(points)
+    order = tracklets.order
+    is_rope_sorted = point_trace[order] >= 0
+    # piece starts in `order` space: a tracklet start, or the first non-rope point after a rope point
+    tl_start = np.zeros(n, dtype=bool)
+    tl_start[tracklets.start] = True
+    prev_rope = np.concatenate(([True], is_rope_sorted[:-1]))
+    starts = ~is_rope_sorted & (tl_start | prev_rope)
+    piece_sorted = np.cumsum(starts, dtype=np.int32) - 1
+    piece_sorted[is_rope_sorted] = -1
+    p_start = np.flatnonzero(starts)  # (P,) into order
+    n_pieces = len(p_start)
+    point_track = np.full(n, -2, dtype=np.int32)
+    if n_pieces == 0:
+        return point_track
+    # piece ends: last non-rope point before a piece start / rope point / tracklet start
+    nonrope_pos = np.flatnonzero(~is_rope_sorted)
+    piece_of_nonrope = piece_sorted[nonrope_pos]
+    p_end = nonrope_pos[np.concatenate((np.flatnonzero(np.diff(piece_of_nonrope)), [len(nonrope_pos) - 1]))]
+    del nonrope_pos, piece_of_nonrope, tl_start, prev_rope, starts
+    first_pt, last_pt = order[p_start], order[p_end]
+    f_first = _frame_of(offsets, first_pt)
+    f_last = _frame_of(offsets, last_pt)
+    length = f_last - f_first + 1
+    x_first = points[first_pt].astype(np.float64)
+    x_last = points[last_pt].astype(np.float64)
+    # end velocities (per frame) from the two last / first points of a piece
+    long = length >= 2
+    v_last = np.zeros_like(x_last)
+    v_first = np.zeros_like(x_first)
+    v_last[long] = x_last[long] - points[order[p_end[long] - 1]]
+    v_first[long] = points[order[p_start[long] + 1]] - x_first[long]
+    # candidate joins: b starts within (e, e + G] of a's end
+    by_start = np.argsort(f_first, kind="stable")
+    fs_sorted = f_first[by_start]
+    g_max = res.char_gap_frames
+    lo = np.searchsorted(fs_sorted, f_last + 1, side="left")
+    hi = np.searchsorted(fs_sorted, f_last + g_max, side="right")
+    cnt = hi - lo
+    a_idx = np.repeat(np.arange(n_pieces), cnt)
+    if len(a_idx):
+        within = np.arange(len(a_idx)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        b_idx = by_start[np.repeat(lo, cnt) + within]
+        gap = (f_first[b_idx] - f_last[a_idx]).astype(np.float64)
+        fwd = x_last[a_idx] + v_last[a_idx] * gap[:, None] - x_first[b_idx]
+        bwd = x_first[b_idx] - v_first[b_idx] * gap[:, None] - x_last[a_idx]
+        err = 0.5 * (np.sqrt((fwd * fwd).sum(axis=1)) + np.sqrt((bwd * bwd).sum(axis=1)))
+        dt = gap / res.fps
+        radius = res.units(res.spacing_tol_m + 0.5 * res.char_accel_m * dt * dt)
+        ok = err <= radius
+        succ = _greedy_pairs(a_idx[ok], b_idx[ok], err[ok] / radius[ok], n_pieces, n_pieces)
+    else:
+        succ = np.full(n_pieces, -1, dtype=np.int64)
+    # chain heads by pointer jumping on predecessors
+    pred = np.full(n_pieces, -1, dtype=np.int64)
+    has = succ >= 0
+    pred[succ[has]] = np.flatnonzero(has)
+    head = np.where(pred >= 0, pred, np.arange(n_pieces))
+    while True:
+        nxt = head[head]
+        if np.array_equal(nxt, head):
+            break
+        head = nxt
+    heads, chain_of_piece = np.unique(head, return_inverse=True)
+    chain_of_piece = chain_of_piece.reshape(-1)
+    # stable ids: by first frame, then first point index
+    rank = np.lexsort((first_pt[heads], f_first[heads]))
+    chain_id = np.empty(len(heads), dtype=np.int64)
+    chain_id[rank] = np.arange(len(heads))
+    piece_id = chain_id[chain_of_piece]
+    # noise: short chains far from everything
+    chain_len = np.bincount(chain_of_piece, weights=length, minlength=len(heads))
+    short_chain = chain_len < res.noise_frames
+    if short_chain.any():
+        cand_pieces = np.flatnonzero(short_chain[chain_of_piece])
+        far = _pieces_far_from_everything(points, offsets, order, p_start, length, cand_pieces,
+                                          res.units(res.noise_distance_m), point_trace)
+        chain_far = np.ones(len(heads), dtype=bool)
+        np.logical_and.at(chain_far, chain_of_piece[cand_pieces], far)
+        noise_chain = short_chain & chain_far
+        piece_id = np.where(noise_chain[chain_of_piece], -1, piece_id)
+        # renumber the remaining chains densely, keeping their order
+        keep_ids = np.sort(np.unique(piece_id[piece_id >= 0]))
+        remap = np.full(len(heads), -1, dtype=np.int64)
+        remap[keep_ids] = np.arange(len(keep_ids))
+        piece_id = np.where(piece_id >= 0, remap[np.maximum(piece_id, 0)], -1)
+    nonrope = ~is_rope_sorted
+    point_track[order[nonrope]] = piece_id[piece_sorted[nonrope]].astype(np.int32)
+    return point_track
+
+
+def _frame_of(offsets: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Frame index of point indices (searchsorted on the offsets)."""
+    return np.searchsorted(offsets, idx, side="right").astype(np.int64) - 1
+
+
+def _pieces_far_from_everything(points, offsets, order, p_start, length, cand, dist, point_trace):
+    """(len(cand),) bool: every point of the piece is further than `dist` from every other non-rope point."""
+    lens = length[cand]
+    pts_idx = order[np.repeat(p_start[cand], lens) + (np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens, lens))]
+    piece_of = np.repeat(np.arange(len(cand)), lens)
+    fr = _frame_of(offsets, pts_idx)
+    counts = (offsets[fr + 1] - offsets[fr]).astype(np.int64)
+    owner = np.repeat(np.arange(len(pts_idx)), counts)
+    other = np.repeat(offsets[fr], counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
+    d = points[other] - points[pts_idx[owner]]
+    d2 = (d.astype(np.float64) ** 2).sum(axis=1)
+    d2[(other == pts_idx[owner]) | (point_trace[other] >= 0)] = np.inf
+    near = np.zeros(len(pts_idx), dtype=bool)
+    np.logical_or.at(near, owner, d2 <= dist * dist)
+    piece_near = np.zeros(len(cand), dtype=bool)
+    np.logical_or.at(piece_near, piece_of, near)
+    return ~piece_near

@@ -1,0 +1,549 @@
+"""The default method: one-to-one, tracklet-riding, forward and backward from the init frame.
+
+How a pass works (forward; the backward pass is the same with time reversed):
+
+* Every trace *rides* a tracklet (a fragment the capture software, or our own
+  frame linking, already followed). While all traces ride, whole stretches of
+  frames are copied with one gather, up to the first frame where some
+  tracklet ends. This is why the method runs at tens of thousands of frames
+  per second: the per-frame search happens only where it is needed.
+* Each copied stretch is checked against the rope's structure: two
+  consecutive traces may not be further apart than their rest spacing
+  l_j·(1 + stretch) + tolerance. A violation means a fragment ID wandered off
+  the rope (a swap with a hand marker, a reused ID): the trace whose claim is
+  the most recent lets go of that tracklet from there on, and may not take it
+  again (ghost rejection).
+* A free trace is searched for frame by frame. Its prediction blends its own
+  constant-velocity extrapolation with the motion of its nearest observed
+  neighbours since it was last seen (weighted by arc length along the rope),
+  α = 1/gap as in thesis eq. 3.6. The search radius grows with the gap
+  (γ·(1 + 0.5·(gap − 1)), at most gamma_max) so a rope can be re-acquired after
+  several consecutive markers vanished, and a candidate must (a) not be taken,
+  (b) keep the rest spacing to the nearest observed traces on both sides,
+  (c) at a rope end, be about one rest spacing from its neighbour (a hand
+  marker next to the handle is not), (d) not belong to a tracklet that existed
+  while the trace was still seen on another point (two points of one frame are
+  two markers). Free traces and candidates are matched one-to-one, greedily by
+  cost = distance/radius + relative rest-spacing error.
+* A trace that finds nothing is invented at its prediction (pulled back within
+  reach of its observed neighbours); offline, :mod:`.gap_repair` replaces
+  those with a both-ends estimate afterwards.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .api import INVENTED, OBSERVED
+from .assign import greedy_assign
+from .errors import Cancelled
+from .state import RopeArrays
+
+#: frames handled at once while some trace is free (bounds the candidate arrays)
+BLOCK_FRAMES = 128
+#: search radius growth per gap frame for a rope end predicted from its local frame (γ's growth otherwise)
+END_LOCAL_GROWTH = 0.1
+#: a new fragment beside a rope end is compared with the ridden one over this long
+END_SWAP_SECONDS = 0.1
+
+
+def _chain_frame(p: np.ndarray):
+    """(n, 3, 3) points A, B, C along a chain -> (n, 3, 3) orthonormal frames (rows e1, e2, e3):
+    e1 along B->A, e2 the bend (C->B without its e1 part), e3 = e1 × e2. None when a chain is straight
+    or has coincident points (no bend to fix the roll)."""
+    u = p[:, 0] - p[:, 1]
+    w = p[:, 1] - p[:, 2]
+    nu = np.linalg.norm(u, axis=1)
+    if np.any(nu == 0):
+        return None
+    e1 = u / nu[:, None]
+    w = w - (w * e1).sum(axis=1)[:, None] * e1
+    nw = np.linalg.norm(w, axis=1)
+    if np.any(nw < 1e-3 * nu):
+        return None
+    e2 = w / nw[:, None]
+    e3 = np.cross(e1, e2)
+    return np.stack([e1, e2, e3], axis=1)
+
+
+class DefaultPass:
+    """Shared context of the forward and backward passes over one take."""
+
+    def __init__(self, session, tracklets, init, res, arrays: RopeArrays, progress=None, progress_span=(0.0, 1.0)):
+        self.points = session.points
+        self.offsets = session.offsets
+        self.tl = tracklets
+        self.res = res
+        self.a = arrays
+        self.n_frames = session.n_frames
+        self.rest = init.rest_spacing.astype(np.float64)  # (R-1,) file units
+        self.arc = np.concatenate(([0.0], np.cumsum(self.rest)))  # (R,) arc length of each trace
+        self.n_traces = len(init.init_points)
+        self.init_points = init.init_points
+        tol = res.units(res.spacing_tol_m)
+        self.tol = tol
+        self.max_sep = self.rest * (1.0 + res.stretch) + tol  # (R-1,)
+        self.gamma = res.units(res.gamma_m)
+        self.gamma_max = max(self.gamma, res.units(res.gamma_max_m))
+        self.progress = progress
+        self.progress_span = progress_span
+        # tracklets by first / last frame, to find the fragments starting inside a block
+        self.by_first = np.argsort(tracklets.first, kind="stable")
+        self.first_sorted = tracklets.first[self.by_first]
+        self.by_last = np.argsort(tracklets.last, kind="stable")
+        self.last_sorted = tracklets.last[self.by_last]
+        self.swap_window = max(3, round(END_SWAP_SECONDS * res.fps))
+
+    # --- claims ------------------------------------------------------------------------
+
+    def _suffix(self, t: int, k: int, step: int) -> np.ndarray:
+        """Points of tracklet t from frame k onward in the pass direction."""
+        tl = self.tl
+        s, f, n = int(tl.start[t]), int(tl.first[t]), int(tl.length[t])
+        if step > 0:
+            return tl.order[s + k - f: s + n]
+        return tl.order[s: s + k - f + 1]
+
+    def claim(self, j: int, t: int, k: int, step: int):
+        self.a.point_trace[self._suffix(t, k, step)] = j
+        self.cur[j] = t
+        self.claim_k[j] = k
+        self.end[j] = self.tl.last[t] if step > 0 else self.tl.first[t]
+
+    def release(self, j: int, k: int, step: int):
+        t = int(self.cur[j])
+        pts = self._suffix(t, k, step)
+        mine = pts[self.a.point_trace[pts] == j]
+        self.a.point_trace[mine] = -1
+        self.banned[j].add(t)
+        self.cur[j] = -1
+
+    def _suspect(self, j: int, step: int) -> int:
+        """Of the consecutive traces j, j+1 breaking the rest spacing, the one to let go:
+        the one whose claim is more recent (in the pass direction); ties -> the one farther from
+        the init frame's trace list order (j+1)."""
+        cj, cn = self.claim_k[j] * step, self.claim_k[j + 1] * step
+        return j if cj > cn else j + 1
+
+    # --- a pass ----------------------------------------------------------------------
+
+    def run(self, k0: int, step: int, k_stop: int):
+        """Track frames k0+step, k0+2·step, ... while before k_stop (exclusive); frame k0 is the
+        init frame, whose points are given."""
+        r = self.n_traces
+        a = self.a
+        self.cur = np.full(r, -1, dtype=np.int64)
+        self.claim_k = np.zeros(r, dtype=np.int64)
+        self.end = np.zeros(r, dtype=np.int64)
+        self.banned = [set() for _ in range(r)]
+        self.k0 = k0
+        self.swap_checked = set()
+        self.last_obs = np.full(r, k0, dtype=np.int64)
+        init_t = self.tl.point_tracklet[self.init_points]
+        a.observe(k0, np.arange(r), self.init_points, self.points[self.init_points])
+        for j in range(r):
+            self.claim(j, int(init_t[j]), k0, step)
+        self.cur[self.end == k0] = -1  # tracklets ending at the init frame
+        k = k0 + step
+        total = max(1, abs(k_stop - k0))
+        next_report = k0
+        lo, hi = self.progress_span
+        while (k_stop - k) * step > 0:
+            if self.progress is not None and (k - next_report) * step >= 0:
+                next_report = k + step * 4096
+                if self.progress(lo + (hi - lo) * abs(k - k0) / total) is False:
+                    raise Cancelled()
+            k, event = self._block(k, step, k_stop)
+            if event and (k_stop - k) * step > 0:
+                self._frame(k, step)
+                k += step
+
+    def _block(self, k: int, step: int, k_stop: int):
+        """Frames k, k+step, ... up to the next *event*, all at once -> (next frame, event?).
+
+        Riding traces copy their tracklets; free traces are invented at their
+        prediction. The block stops before the first frame where (a) two adjacent
+        riding traces break the rest spacing (the suspect is released and the
+        block ends there), or (b) some unclaimed point passes every gate of some
+        free trace (event: that frame is then done by :meth:`_frame`, which does the
+        one-to-one assignment), or (c) a riding tracklet ends (after that frame).
+        This gives exactly what a frame-by-frame loop would, because a free
+        trace's prediction depends only on its last observation and its riding
+        neighbours, never on its own invented positions.
+        """
+        tl = self.tl
+        riding = np.flatnonzero(self.cur >= 0)
+        free = np.flatnonzero(self.cur < 0)
+        last_frame = k_stop - step
+        if len(riding):
+            e = int(self.end[riding].min()) if step > 0 else int(self.end[riding].max())
+            e = min(e, last_frame) if step > 0 else max(e, last_frame)
+        else:
+            e = last_frame
+        n = abs(e - k) + 1
+        if len(free):
+            n = min(n, BLOCK_FRAMES)
+        rows = np.arange(n)
+        frames = k + step * rows
+        t = self.cur[riding]
+        pidx = tl.order[(tl.start[t] + (k - tl.first[t]))[None, :] + step * rows[:, None]]  # (n, Rr)
+        pts = self.points[pidx]  # (n, Rr, 3) float32
+        n_ok = n
+        viol_row = -1
+        adj = np.flatnonzero(np.diff(riding) == 1)
+        if len(adj):
+            seg = pts[:, adj + 1] - pts[:, adj]
+            bad = np.einsum("frc,frc->fr", seg, seg) > (self.max_sep[riding[adj]] ** 2)[None, :]
+            if bad.any():
+                viol_row = int(np.argmax(bad.any(axis=1)))
+                n_ok = viol_row
+        swap = self._end_swap(k, step, n_ok, riding, pidx)
+        if swap is not None:
+            n_ok = swap[0]
+        hit = False
+        if len(free) and n_ok > 0:
+            geom = self._predict_rows(frames[:n_ok], free, riding, pts[:n_ok])
+            if step > 0:
+                c0, c1 = int(self.offsets[k]), int(self.offsets[k + n_ok])
+            else:
+                c0, c1 = int(self.offsets[k - n_ok + 1]), int(self.offsets[k + 1])
+            cidx = c0 + np.flatnonzero(self.a.point_trace[c0:c1] < 0)
+            if len(cidx):
+                crow = (np.searchsorted(self.offsets, cidx, side="right") - 1 - k) * step
+                ok, _ = self._gate(free, geom, cidx, crow)
+                passing = ok.any(axis=0)
+                if passing.any():
+                    n_ok = int(crow[passing].min())
+                    hit = True
+        if n_ok:
+            self._fill(k, step, n_ok, riding, pidx, pts, free, geom if len(free) else None)
+        if hit:
+            return k + step * n_ok, True
+        if swap is not None:
+            _, j, t_new = swap
+            kb = k + step * n_ok
+            self.release(j, kb, step)
+            self.claim(j, t_new, kb, step)
+            return kb, False
+        if viol_row >= 0:
+            kb = k + step * viol_row
+            for i in np.flatnonzero(bad[viol_row]).tolist():
+                s = self._suspect(int(riding[adj[i]]), step)
+                if self.cur[s] >= 0:
+                    self.release(s, kb, step)
+            return kb, False
+        kb = k + step * (n - 1)
+        self.cur[(self.cur >= 0) & (self.end == kb)] = -1
+        return kb + step, False
+
+    def _end_swap(self, k, step, n_ok, riding, pidx):
+        """Is a rope end riding a hand marker? -> (row, trace, tracklet to take) or None.
+
+        When a rope end marker is occluded and a hand marker next to the handle reappears first,
+        the end trace takes the hand (nothing tells them apart at that frame). When the true end
+        marker comes back, a new fragment starts right beside the trace while it still rides the
+        hand (or is already there when a block starts): of the two, the rope end is the one that
+        keeps the rest spacing to its neighbour (a taut rope's last segment hardly changes
+        length, a hand's distance to it does). Over
+        END_SWAP_SECONDS after the new fragment starts, if the ridden one's mean spacing error is
+        over half the spacing tolerance and the new one's is below half of it, the end trace
+        switches to it (and never takes the old one back).
+        """
+        if n_ok <= 0 or len(riding) < 2:
+            return None
+        tl = self.tl
+        best = None
+        k_end = k + step * (n_ok - 1)
+        lo_f, hi_f = min(k, k_end), max(k, k_end)
+        # fragments starting (in the pass direction) inside the block
+        if step > 0:
+            a, b = np.searchsorted(self.first_sorted, [lo_f, hi_f + 1])
+            new_t = self.by_first[a:b]
+            new_f = tl.first[new_t]
+        else:
+            a, b = np.searchsorted(self.last_sorted, [lo_f, hi_f + 1])
+            new_t = self.by_last[a:b]
+            new_f = tl.last[new_t]
+        for j, nb in ((0, 1), (self.n_traces - 1, self.n_traces - 2)):
+            if self.cur[j] < 0 or self.cur[nb] < 0 or self.claim_k[j] == self.k0:
+                continue
+            col = int(np.searchsorted(riding, j))
+            # candidates: fragments starting in the block, and the unclaimed points at its first frame
+            o0, o1 = int(self.offsets[k]), int(self.offsets[k + 1])
+            here0 = o0 + np.flatnonzero(self.a.point_trace[o0:o1] < 0)
+            c_t = np.concatenate([new_t, tl.point_tracklet[here0]])
+            c_f = np.concatenate([new_f, np.full(len(here0), k)])
+            if len(c_t) == 0:
+                continue
+            c_pt = tl.order[tl.start[c_t] + c_f - tl.first[c_t]]
+            free_pt = self.a.point_trace[c_pt] < 0
+            row = (c_f - k) * step
+            here = self.points[pidx[row, col]]
+            near = free_pt & (np.sqrt(((self.points[c_pt] - here) ** 2).sum(axis=1)) <= 2 * self.gamma)
+            for t_new, f0, r0 in zip(c_t[near].tolist(), c_f[near].tolist(), row[near].tolist(), strict=True):
+                if t_new in self.banned[j] or t_new == self.cur[j]:
+                    continue
+                key = (j, int(self.cur[j]), t_new, f0 // self.swap_window)  # re-check once per window
+                if key in self.swap_checked:
+                    continue
+                self.swap_checked.add(key)
+                err_new, err_cur = self._spacing_errors(j, nb, t_new, f0, step)
+                if (err_new is not None and err_cur > 0.5 * self.tol and err_new < 0.5 * err_cur
+                        and (best is None or r0 < best[0])):
+                    best = (r0, j, t_new)
+                    break
+        return best
+
+    def _spacing_errors(self, j, nb, t_new, f0, step):
+        """Mean |distance to trace nb − rest| of tracklet t_new and of trace j's ridden tracklet over
+        the frames from f0 where the three tracklets all exist (at most END_SWAP_SECONDS)."""
+        tl = self.tl
+        w = self.swap_window
+        ts = [t_new, int(self.cur[j]), int(self.cur[nb])]
+        if step > 0:
+            n = min([int(tl.last[t]) - f0 + 1 for t in ts] + [w])
+            frames = f0 + np.arange(max(n, 0))
+        else:
+            n = min([f0 - int(tl.first[t]) + 1 for t in ts] + [w])
+            frames = f0 - np.arange(max(n, 0))
+        if len(frames) < 3:
+            return None, None
+        p = [self.points[tl.order[tl.start[t] + frames - tl.first[t]]].astype(np.float64) for t in ts]
+        rest = self.rest[min(j, nb)]
+        err_new = np.abs(np.sqrt(((p[0] - p[2]) ** 2).sum(axis=1)) - rest).mean()
+        err_cur = np.abs(np.sqrt(((p[1] - p[2]) ** 2).sum(axis=1)) - rest).mean()
+        return float(err_new), float(err_cur)
+
+    def _fill(self, k, step, n_ok, riding, pidx, pts, free, geom):
+        """Write rows 0..n_ok-1 of a block: riding observed, free invented."""
+        a = self.a
+        if step > 0:
+            sl, rows = slice(k, k + n_ok), slice(0, n_ok)
+        else:  # frames k, k-1, ...: store in increasing frame order
+            sl, rows = slice(k - n_ok + 1, k + 1), slice(n_ok - 1, None, -1)
+        if len(riding):
+            a.pos[sl, riding] = pts[rows]
+            a.pidx[sl, riding] = pidx[rows]
+            a.status[sl, riding] = OBSERVED
+            self.last_obs[riding] = k + step * (n_ok - 1)
+        if len(free):
+            inv = self._pull_back(geom["pred"][:n_ok], geom, slice(0, n_ok))
+            a.pos[sl, free] = inv[rows]
+            a.pidx[sl, free] = -1
+            a.status[sl, free] = INVENTED
+
+    def _frame(self, k: int, step: int):
+        """One event frame: riding traces checked and written, free traces matched one-to-one."""
+        a = self.a
+        tl = self.tl
+        riding = np.flatnonzero(self.cur >= 0)
+        if len(riding):
+            t = self.cur[riding]
+            pidx = tl.order[tl.start[t] + (k - tl.first[t])]
+            pts = self.points[pidx]
+            adj = np.flatnonzero(np.diff(riding) == 1)
+            if len(adj):
+                dd = pts[adj + 1] - pts[adj]
+                bad = np.einsum("ij,ij->i", dd, dd) > self.max_sep[riding[adj]] ** 2
+                if bad.any():
+                    for i in adj[bad].tolist():
+                        s = self._suspect(int(riding[i]), step)
+                        if self.cur[s] >= 0:
+                            self.release(s, k, step)
+                    keep = self.cur[riding] >= 0
+                    riding, pidx, pts = riding[keep], pidx[keep], pts[keep]
+            a.observe(k, riding, pidx, pts)
+            self.last_obs[riding] = k
+        else:
+            pts = np.zeros((0, 3), np.float32)
+        free = np.flatnonzero(self.cur < 0)
+        if len(free):
+            geom = self._predict_rows(np.array([k]), free, riding, pts[None])
+            o0, o1 = int(self.offsets[k]), int(self.offsets[k + 1])
+            cidx = o0 + np.flatnonzero(a.point_trace[o0:o1] < 0)
+            got = np.full(len(free), -1, dtype=np.int64)
+            if len(cidx):
+                crow = np.zeros(len(cidx), dtype=np.int64)
+                ok, cost = self._gate(free, geom, cidx, crow)
+                got = greedy_assign(np.where(ok, cost, np.inf))
+            took = got >= 0
+            if took.any():
+                fj = free[took]
+                pidx_new = cidx[got[took]]
+                a.observe(k, fj, pidx_new, self.points[pidx_new])
+                self.last_obs[fj] = k
+                for j, tt in zip(fj.tolist(), self.tl.point_tracklet[pidx_new].tolist(), strict=True):
+                    self.claim(j, int(tt), k, step)
+            if (~took).any():
+                inv = self._pull_back(geom["pred"], geom, slice(0, 1))[0]
+                a.invent(k, free[~took], inv[~took])
+        self.cur[(self.cur >= 0) & (self.end == k)] = -1
+
+    def _predict_rows(self, frames: np.ndarray, free: np.ndarray, riding: np.ndarray, riding_pts: np.ndarray,
+                      lk: np.ndarray | None = None):
+        """Predictions of the free traces at `frames` (n,) given the riding traces' points there.
+
+        Returns a dict: pred (n, Fr, 3) float64, radius (n, Fr), the nearest riding neighbours' positions
+        pl/pr (n, Fr, 3) with has_l/has_r (Fr,), arc distances dl/dr (Fr,), lk (Fr,) last observed frame.
+        Prediction: α·(own constant velocity) + (1 − α)·(last position moved as the nearest riding
+        neighbours moved since then, weighted by arc length), α = 1/gap.
+        """
+        a = self.a
+        lk = self.last_obs[free] if lk is None else lk
+        g = np.abs(frames[:, None] - lk[None, :]).astype(np.float64)  # (n, Fr)
+        p_last = a.pos[lk, free].astype(np.float64)  # (Fr, 3)
+        prev = lk - self._step_of(frames, lk)
+        valid = (prev >= 0) & (prev < self.n_frames)
+        prev_c = np.clip(prev, 0, self.n_frames - 1)
+        vel_ok = valid & (a.status[prev_c, free] == OBSERVED)
+        vel = np.where(vel_ok[:, None], p_last - a.pos[prev_c, free], 0.0)
+        own = p_last[None] + vel[None] * g[:, :, None]
+        at = np.searchsorted(riding, free)  # riding[at-1] < free < riding[at]
+        has_l, has_r = at > 0, at < len(riding)
+        li, ri = np.clip(at - 1, 0, max(len(riding) - 1, 0)), np.clip(at, 0, max(len(riding) - 1, 0))
+        n = len(frames)
+        if len(riding):
+            ln, rn = riding[li], riding[ri]
+            pl, pr = riding_pts[:, li].astype(np.float64), riding_pts[:, ri].astype(np.float64)
+        else:
+            ln = rn = np.zeros(len(free), dtype=np.int64)
+            pl = pr = np.zeros((n, len(free), 3))
+        arc_j = self.arc[free]
+        dl = np.where(has_l, arc_j - self.arc[ln], 1.0)
+        dr = np.where(has_r, self.arc[rn] - arc_j, 1.0)
+        both = has_l & has_r
+        wl = np.where(both, dr / (dl + dr), has_l.astype(np.float64))
+        wr = np.where(both, dl / (dl + dr), has_r.astype(np.float64))
+        disp = np.zeros((n, len(free), 3))
+        if has_l.any():
+            disp += np.where(has_l[None, :, None], wl[None, :, None] * (pl - a.pos[lk, ln][None]), 0.0)
+        if has_r.any():
+            disp += np.where(has_r[None, :, None], wr[None, :, None] * (pr - a.pos[lk, rn][None]), 0.0)
+        alpha = np.where((has_l | has_r)[None, :], 1.0 / np.maximum(g, 1.0), 1.0)
+        struct = p_last[None] + disp
+        growth = np.full(len(free), self.res.gamma_growth)
+        self._end_local_frames(free, riding, riding_pts, lk, p_last, struct, growth)
+        pred = alpha[:, :, None] * own + (1.0 - alpha)[:, :, None] * struct
+        radius = np.minimum(self.gamma * (1.0 + growth[None, :] * (g - 1.0)), self.gamma_max)
+        geom = {"pred": pred, "radius": radius, "pl": pl, "pr": pr, "has_l": has_l, "has_r": has_r,
+                "adj_l": has_l & (ln == free - 1), "adj_r": has_r & (rn == free + 1), "dl": dl, "dr": dr,
+                "lk": lk}
+        return geom
+
+    def _end_local_frames(self, free, riding, riding_pts, lk, p_last, struct, growth):
+        """Traces seen from one side only (a rope end, or the last few markers all missing): carry
+        them along with the local frame of the three nearest riding markers on that side.
+
+        The rope near a handle turns around it, which the neighbours' displacement misses; in the
+        orthonormal frame built from the three nearest markers (their chain direction and its bend)
+        the missing part hardly moves over a short gap. Fills struct[:, i] (in place) and uses the
+        slower END_LOCAL_GROWTH of the search radius for such traces.
+        """
+        a = self.a
+        for i, j in enumerate(free.tolist()):
+            above = riding[riding > j]
+            below = riding[riding < j]
+            if len(below) == 0 and len(above) >= 3:
+                chain = above[:3]
+            elif len(above) == 0 and len(below) >= 3:
+                chain = below[::-1][:3]
+            else:
+                continue
+            if np.any(a.status[lk[i], chain] != OBSERVED):
+                continue
+            cols = np.searchsorted(riding, chain)
+            then = a.pos[lk[i], chain].astype(np.float64)  # (3, 3)
+            now = riding_pts[:, cols].astype(np.float64)  # (n, 3, 3)
+            m_then = _chain_frame(then[None])
+            m_now = _chain_frame(now)
+            if m_then is None or m_now is None:
+                continue
+            rel = m_then[0] @ (p_last[i] - then[0])  # the marker in the local frame at its last sight
+            struct[:, i] = now[:, 0] + np.einsum("nij,i->nj", m_now, rel)
+            growth[i] = END_LOCAL_GROWTH
+
+    @staticmethod
+    def _step_of(frames, lk):
+        """+1 when the pass runs forward (frames after lk), -1 backward."""
+        return np.where(frames[0] >= lk, 1, -1)
+
+    def _gate(self, free, geom, cidx, crow):
+        """(Fr, P) ok mask and cost of candidate points cidx (at block rows crow) for the free traces."""
+        cpos = self.points[cidx].astype(np.float64)  # (P, 3)
+        pred = geom["pred"][crow]  # (P, Fr, 3)
+        diff = cpos[:, None, :] - pred
+        dist = np.sqrt(np.einsum("pfc,pfc->pf", diff, diff)).T  # (Fr, P)
+        radius = geom["radius"][crow].T
+        ok = dist <= radius
+        near = np.flatnonzero(ok.any(axis=0))
+        if len(near) == 0:
+            return ok, dist
+        if len(near) < len(cidx):  # the remaining gates only on candidates within some radius
+            sub_ok, sub_cost = self._gate_near(free, geom, cidx[near], crow[near], cpos[near], ok[:, near],
+                                               dist[:, near] / radius[:, near])
+            ok[:] = False
+            ok[:, near] = sub_ok
+            cost = np.full(ok.shape, np.inf)
+            cost[:, near] = sub_cost
+            return ok, cost
+        return self._gate_near(free, geom, cidx, crow, cpos, ok, dist / radius)
+
+    def _gate_near(self, free, geom, cidx, crow, cpos, ok, cost):
+        """The structural gates of :meth:`_gate` on candidates already within radius of some trace."""
+        stretch, tol = self.res.stretch, self.tol
+        has_l, has_r, dl, dr = geom["has_l"], geom["has_r"], geom["dl"], geom["dr"]
+        dvl = cpos[:, None, :] - geom["pl"][crow]
+        to_l = np.sqrt(np.einsum("pfc,pfc->pf", dvl, dvl)).T
+        dvr = cpos[:, None, :] - geom["pr"][crow]
+        to_r = np.sqrt(np.einsum("pfc,pfc->pf", dvr, dvr)).T
+        ok &= ~has_l[:, None] | (to_l <= (dl * (1.0 + stretch) + tol)[:, None])
+        ok &= ~has_r[:, None] | (to_r <= (dr * (1.0 + stretch) + tol)[:, None])
+        adj_l, adj_r = geom["adj_l"], geom["adj_r"]
+        err = np.where(adj_l[:, None], np.abs(to_l - dl[:, None]) / dl[:, None], 0.0)
+        err += np.where(adj_r[:, None], np.abs(to_r - dr[:, None]) / dr[:, None], 0.0)
+        # further observed neighbours: prefer a rope that is not folded back on itself (keeps the order)
+        err += np.where((has_l & ~adj_l)[:, None], np.maximum(0.0, 1.0 - to_l / dl[:, None]), 0.0)
+        err += np.where((has_r & ~adj_r)[:, None], np.maximum(0.0, 1.0 - to_r / dr[:, None]), 0.0)
+        # at a rope end the segment to the neighbour stays near its rest length (not a hand marker)
+        end = ((free == 0) | (free == self.n_traces - 1)) & (adj_l | adj_r)
+        if end.any():
+            near = np.where(adj_l[:, None], np.abs(to_l - dl[:, None]), np.abs(to_r - dr[:, None]))
+            lim = np.where(adj_l, dl, dr) * stretch + tol
+            ok &= ~end[:, None] | (near <= lim[:, None])
+        # a tracklet seen together with the trace's last point is another marker
+        ct = self.tl.point_tracklet[cidx]
+        lk = geom["lk"]
+        ok &= ~((self.tl.first[ct][None, :] <= lk[:, None]) & (lk[:, None] <= self.tl.last[ct][None, :]))
+        for i, j in enumerate(free.tolist()):
+            if self.banned[j]:
+                ok[i] &= ~np.isin(ct, np.fromiter(self.banned[j], dtype=np.int64))
+        return ok, cost + err
+
+    def _pull_back(self, pred, geom, rows):
+        """Invented positions: predictions pulled within reach (rest spacing·(1+stretch)) of the
+        nearest riding neighbours. pred (n, Fr, 3) -> same shape."""
+        p = pred.copy()
+        for has, anchor, d in ((geom["has_l"], geom["pl"][rows], geom["dl"]), (geom["has_r"], geom["pr"][rows],
+                                                                                 geom["dr"])):
+            if not has.any():
+                continue
+            v = p - anchor
+            nrm = np.sqrt(np.einsum("nfc,nfc->nf", v, v))
+            reach = (d * (1.0 + self.res.stretch))[None, :]
+            over = has[None, :] & (nrm > reach)
+            if over.any():
+                scale = np.where(over, reach / np.where(nrm > 0, nrm, 1.0), 1.0)
+                p = np.where(over[:, :, None], anchor + v * scale[:, :, None], p)
+        return p
+
+
+def track_default(session, tracklets, init, res, arrays: RopeArrays, k0: int, progress=None):
+    """Forward (and, offline, backward) passes of the default method, filling `arrays`."""
+    pas = DefaultPass(session, tracklets, init, res, arrays, progress,
+                      (0.0, 0.7) if res.online else (0.0, 0.55))
+    pas.run(k0, +1, session.n_frames)
+    if res.online:
+        arrays.hold_outside(k0, session.n_frames - 1)
+        return
+    pas.progress_span = (0.55, 0.7)
+    pas.run(k0, -1, -1)

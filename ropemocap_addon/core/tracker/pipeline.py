@@ -1,0 +1,90 @@
+"""`track()`: selection -> init phase -> rope method -> gap repair -> character and noise."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .api import OBSERVED, RopeSelection, TrackParams, TrackResult
+from .character import link_character
+from .default import track_default
+from .errors import Cancelled
+from .gap_repair import repair_gaps
+from .init_phase import initialise
+from .params import resolve
+from .selection import init_frame_index, select_points
+from .state import RopeArrays
+from .thesis import track_thesis
+from .tracklets import build as build_tracklets
+
+
+def track(session, selection: RopeSelection, init_frame: int, params: TrackParams | None = None,
+          progress=None) -> TrackResult:
+    """Separate the rope from the character in `session`.
+
+    session: a core Session (file units/axes). selection: how the rope is chosen
+    at `init_frame` (a file frame number). progress(fraction in 0..1) -> bool is
+    called now and then; returning False raises :class:`Cancelled`.
+    Raises :class:`TrackError` for a selection or init frame that cannot be used.
+    """
+    params = params or TrackParams()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    def report(fraction):
+        if progress is not None and progress(float(fraction)) is False:
+            raise Cancelled()
+
+    k0 = init_frame_index(session, init_frame)
+    res = resolve(params, session.fps, session.metres_per_unit, session.n_frames - k0)
+    sel, notes = select_points(session, selection, k0, res)
+    init = initialise(session, sel, k0, res)
+    notes += init.notes
+    timings["init"] = time.perf_counter() - t0
+    report(0.0)
+
+    arrays = RopeArrays(session.n_frames, len(init.init_points), session.n_points)
+    t = time.perf_counter()
+    tracklets = build_tracklets(session.points, session.offsets, session.fragment_ids, res.units(res.jump_m))
+    timings["tracklets"] = time.perf_counter() - t
+    t = time.perf_counter()
+    if res.method == "thesis":
+        track_thesis(session, init, res, arrays, k0, progress)
+    else:
+        track_default(session, tracklets, init, res, arrays, k0, progress)
+    timings["rope"] = time.perf_counter() - t
+    report(0.7)
+    if not res.online and res.method == "default":
+        t = time.perf_counter()
+        repair_gaps(arrays, init.rest_spacing)
+        timings["gap_repair"] = time.perf_counter() - t
+    report(0.8)
+    t = time.perf_counter()
+    point_track = link_character(session.points, session.offsets, tracklets, arrays.point_trace, res)
+    timings["character"] = time.perf_counter() - t
+    del tracklets
+    report(1.0)
+    timings["total"] = time.perf_counter() - t0
+    used = res.as_dict()
+    used["init_frame"] = int(init_frame)
+    used["selected_markers"] = int(len(sel))
+    used["traces"] = int(len(init.init_points))
+    return TrackResult(
+        frame_numbers=session.frame_numbers.copy(),
+        rope=arrays.pos,
+        rope_status=arrays.status,
+        rope_point_index=arrays.pidx,
+        point_trace=arrays.point_trace,
+        point_track=point_track,
+        rest_spacing=init.rest_spacing.astype(np.float64),
+        init_frame=int(init_frame),
+        params=used,
+        timings=timings,
+        notes=notes,
+    )
+
+
+def observed_fraction(result: TrackResult) -> float:
+    """Share of (frame, trace) samples that are observed."""
+    return float(np.mean(result.rope_status == OBSERVED)) if result.rope_status.size else 0.0

@@ -1,0 +1,59 @@
+"""The rope tracking state both methods fill in: per frame and trace, a position and a status."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .api import INVENTED, OBSERVED
+
+
+class RopeArrays:
+    """F = frames, R = traces, N = input points. Positions in file units/axes.
+
+    pos       (F, R, 3) float32: observed point or invented estimate (NaN until a pass reaches it).
+    status    (F, R) uint8: OBSERVED / INVENTED.
+    pidx      (F, R) int64: index into session.points of the observed point, -1 when invented.
+    point_trace (N,) int32: per input point, the trace that took it, -1 none.
+    """
+
+    def __init__(self, n_frames: int, n_traces: int, n_points: int):
+        self.pos = np.full((n_frames, n_traces, 3), np.nan, dtype=np.float32)
+        self.status = np.full((n_frames, n_traces), INVENTED, dtype=np.uint8)
+        self.pidx = np.full((n_frames, n_traces), -1, dtype=np.int64)
+        self.point_trace = np.full(n_points, -1, dtype=np.int32)
+
+    def observe(self, k, traces, point_indices, points):
+        """Frame index k: traces (array) took point_indices (array) with coordinates points (M, 3)."""
+        self.pos[k, traces] = points
+        self.status[k, traces] = OBSERVED
+        self.pidx[k, traces] = point_indices
+        self.point_trace[point_indices] = traces
+
+    def invent(self, k, traces, points):
+        self.pos[k, traces] = points
+        self.status[k, traces] = INVENTED
+        self.pidx[k, traces] = -1
+
+    def hold_outside(self, k_first: int, k_last: int):
+        """Frames outside k_first..k_last get the nearest processed frame's positions, invented
+        (used by the online/thesis methods for the frames before the init frame)."""
+        if k_first > 0:
+            self.pos[:k_first] = self.pos[k_first]
+            self.status[:k_first] = INVENTED
+            self.pidx[:k_first] = -1
+        if k_last < len(self.pos) - 1:
+            self.pos[k_last + 1:] = self.pos[k_last]
+            self.status[k_last + 1:] = INVENTED
+            self.pidx[k_last + 1:] = -1
+
+
+def nearest_observed_neighbours(observed: np.ndarray):
+    """(R,) bool -> (left, right) (R,) int64: the nearest observed trace index below / above each j
+    (-1 / R when none)."""
+    r = len(observed)
+    ar = np.arange(r)
+    left = np.maximum.accumulate(np.where(observed, ar, -1))
+    left = np.concatenate(([-1], left[:-1]))
+    right = np.minimum.accumulate(np.where(observed, ar, r)[::-1])[::-1]
+    right = np.concatenate((right[1:], [r]))
+    return left, right

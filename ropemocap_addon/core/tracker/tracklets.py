@@ -1,0 +1,172 @@
+"""Tracklets: stretches of consecutive frames in which one point is surely one marker.
+
+The capture software's fragment IDs ("Unlabeled 1036") are exactly that: a
+marker keeps its ID while the software tracks it and gets a new one after an
+occlusion. Working on tracklets instead of single points is what makes the
+tracker fast: once a rope trace has taken a tracklet, it follows it along its
+whole run with one slice, and the frame-by-frame search is needed only where
+a tracklet ends. A fragment is split where it skips a frame or jumps further
+in one frame than a rope marker can move (an ID the software reused).
+
+When the session has no fragment IDs we link points ourselves between
+consecutive frames: mutual nearest neighbours within the jump radius whose
+second-nearest alternative is clearly further away (ambiguous pairs stay
+unlinked and the tracker's search decides there).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+CHUNK = 1 << 20  # points per chunk for the chunked whole-take passes (bounded memory)
+
+
+@dataclass
+class Tracklets:
+    """All tracklets of a take. N = points, T = tracklets.
+
+    Tracklet t's points, in frame order, are ``order[start[t] : start[t] + length[t]]``;
+    its point at frame index k is ``order[start[t] + k - first[t]]``.
+    """
+
+    #: (N,) int32: per point, its tracklet.
+    point_tracklet: np.ndarray
+    #: (N,) int32 or int64: point indices sorted by (tracklet, frame).
+    order: np.ndarray
+    #: (T,) int64: index into `order` of each tracklet's first point.
+    start: np.ndarray
+    #: (T,) int64: frame index of each tracklet's first point.
+    first: np.ndarray
+    #: (T,) int64: number of points (= frames) of each tracklet.
+    length: np.ndarray
+    #: "fragment-ids" or "linked" (how they were made).
+    source: str
+    #: (T,) int64: frame index of each tracklet's last point (first + length - 1).
+    last: np.ndarray = None
+
+    def __post_init__(self):
+        if self.last is None:
+            self.last = self.first + self.length - 1
+
+    @property
+    def n_tracklets(self) -> int:
+        return len(self.start)
+
+
+def frame_index_of_points(offsets: np.ndarray) -> np.ndarray:
+    """(F+1,) offsets -> (N,) int32 frame index per point (int32 halves the memory of a long take)."""
+    counts = np.diff(offsets)
+    return np.repeat(np.arange(len(counts), dtype=np.int32), counts)
+
+
+def _from_keys(points: np.ndarray, frame: np.ndarray, key: np.ndarray, jump: float, source: str) -> Tracklets:
+    """Group points by `key` (-1 = a point of its own), split runs at skipped frames and jumps."""
+    n = len(points)
+    idx_dtype = np.int32 if n < 2**31 - 1 else np.int64
+    order = np.argsort(key, kind="stable").astype(idx_dtype, copy=False)  # frame order within a key
+    brk = np.empty(n, dtype=bool)
+    if n:
+        brk[0] = True
+    jump2 = np.float32(jump * jump)
+    # one gather per array and chunk (random access into 26 M points is what costs here)
+    for a in range(1, n, CHUNK):
+        b = min(n, a + CHUNK)
+        idx = order[a - 1:b]
+        k = key[idx]
+        f = frame[idx]
+        p = points[idx]
+        step = p[1:] - p[:-1]
+        far = np.einsum("ij,ij->i", step, step) > jump2
+        brk[a:b] = (k[1:] != k[:-1]) | (k[1:] < 0) | (f[1:] != f[:-1] + 1) | far
+    start = np.flatnonzero(brk)
+    tid_sorted = np.cumsum(brk, dtype=np.int32) - 1
+    point_tracklet = np.empty(n, dtype=np.int32)
+    point_tracklet[order] = tid_sorted
+    del tid_sorted, brk
+    length = np.diff(np.append(start, n))
+    first = frame[order[start]].astype(np.int64)
+    return Tracklets(point_tracklet, order, start.astype(np.int64), first, length.astype(np.int64), source)
+
+
+def from_fragment_ids(points, offsets, fragment_ids, jump: float) -> Tracklets:
+    """Tracklets from the capture software's fragment IDs; `jump` in file units."""
+    frame = frame_index_of_points(offsets)
+    return _from_keys(points, frame, fragment_ids, jump, "fragment-ids")
+
+
+def link_frames(points, offsets, radius: float, ratio: float = 2.0, chunk_frames: int = 2048) -> np.ndarray:
+    """(N,) int32 successor of each point in the next frame (-1 none) by unambiguous mutual nearest neighbour.
+
+    A pair (i in frame k, j in frame k+1) is linked when each is the other's
+    nearest, their distance is within `radius` (file units), and every other
+    point of either frame is at least `ratio` times further.
+    """
+    n = len(points)
+    counts = np.diff(offsets)
+    n_frames = len(counts)
+    succ = np.full(n, -1, dtype=np.int32)
+    if n_frames < 2 or n == 0:
+        return succ
+    q = int(counts.max())
+    r2 = radius * radius
+    ratio2 = ratio * ratio
+    for a in range(0, n_frames - 1, chunk_frames):
+        b = min(n_frames, a + chunk_frames + 1)  # frames a..b-1, pairs (k, k+1) for k in a..b-2
+        o0, o1 = offsets[a], offsets[b]
+        frame = np.repeat(np.arange(b - a), counts[a:b])
+        slot = np.arange(o1 - o0) - (offsets[a:b] - o0)[frame]
+        pad = np.full((b - a, q, 3), np.nan, dtype=np.float32)
+        pad[frame, slot] = points[o0:o1]
+        diff = pad[:-1, :, None, :] - pad[1:, None, :, :]
+        d2 = np.einsum("fijc,fijc->fij", diff, diff)
+        del diff
+        d2 = np.where(np.isnan(d2), np.inf, d2)
+        j_best = np.argmin(d2, axis=2)  # (P, q): nearest in the next frame
+        i_best = np.argmin(d2, axis=1)  # (P, q): nearest in the previous frame
+        best = np.take_along_axis(d2, j_best[:, :, None], axis=2)[:, :, 0]
+        mutual = np.take_along_axis(i_best, j_best, axis=1) == np.arange(q)[None, :]
+        # second-best distances in both directions for the ratio test
+        d2_row = d2.copy()
+        np.put_along_axis(d2_row, j_best[:, :, None], np.inf, axis=2)
+        second_row = d2_row.min(axis=2)
+        del d2_row
+        d2_col = d2.copy()
+        np.put_along_axis(d2_col, i_best[:, None, :], np.inf, axis=1)
+        second_col = d2_col.min(axis=1)  # (P, q) per point of the next frame
+        del d2_col
+        second_of_partner = np.take_along_axis(second_col, j_best, axis=1)
+        ok = mutual & (best <= r2) & (second_row >= ratio2 * best) & (second_of_partner >= ratio2 * best)
+        pf, pi = np.nonzero(ok)
+        valid = pi < counts[a + pf]
+        pf, pi = pf[valid], pi[valid]
+        pj = j_best[pf, pi]
+        succ[offsets[a + pf] + pi] = (offsets[a + pf + 1] + pj).astype(np.int32)
+    return succ
+
+
+def from_links(points, offsets, radius: float) -> Tracklets:
+    """Tracklets by linking points between consecutive frames (no fragment IDs in the file)."""
+    n = len(points)
+    succ = link_frames(points, offsets, radius)
+    pred = np.full(n, -1, dtype=np.int32)
+    has = succ >= 0
+    pred[succ[has]] = np.flatnonzero(has).astype(np.int32)
+    # head of every chain by pointer jumping: O(N log L)
+    head = np.where(pred >= 0, pred, np.arange(n, dtype=np.int32))
+    while True:
+        nxt = head[head]
+        if np.array_equal(nxt, head):
+            break
+        head = nxt
+    frame = frame_index_of_points(offsets)
+    return _from_keys(points, frame, head, np.inf, "linked")
+
+
+def build(points, offsets, fragment_ids, jump: float) -> Tracklets:
+    """Tracklets from fragment IDs when most points have one, else by linking frames."""
+    n = 0 if fragment_ids is None else len(fragment_ids)
+    if n and np.count_nonzero(fragment_ids >= 0) >= 0.5 * n:
+        return from_fragment_ids(points, offsets, fragment_ids, jump)
+    return from_links(points, offsets, jump)

@@ -1,0 +1,255 @@
+"""blender.recombine: a BVH imported by Blender's own importer, aligned in rate and start
+frame to the markers it was solved from, and rope ends attached to its hands.
+
+The BVH here is written by the test: a root with a left hand and a right foot,
+the root moving along a smooth path and turning about Y. Its joints' world
+positions are worked out independently (p + R_y(theta) @ offset) and become the
+"capture" markers, together with distractor markers, so the right offset,
+matches and residual are known.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+pytestmark = [
+    pytest.mark.blender,
+    pytest.mark.skipif(importlib.util.find_spec("bpy") is None, reason="needs bpy"),
+]
+
+if importlib.util.find_spec("bpy") is not None:
+    import bpy
+
+    from ropemocap_addon.blender import recombine
+    from ropemocap_addon.core import units
+
+#: joint -> offset from the root in BVH units (cm), BVH axes (Y up)
+CHILDREN = {"LeftHand": (-45.0, 30.0, 10.0), "RightFoot": (12.0, -90.0, 5.0)}
+
+
+def root_motion(n_frames, fps):
+    """(F, 3) root positions (cm) and (F,) yaw angles (degrees) at `fps`."""
+    t = np.arange(n_frames) / fps
+    pos = np.stack([80 * np.sin(1.3 * t), 95 + 10 * np.sin(2.9 * t + 1), 60 * np.cos(0.9 * t)], axis=1)
+    yaw = 70 * np.sin(1.7 * t + 0.4)
+    return pos, yaw
+
+
+def joint_world(pos, yaw_deg):
+    """(F, J, 3) world positions in BVH space of [root, LeftHand, RightFoot] (cm)."""
+    th = np.radians(yaw_deg)
+    c, s = np.cos(th), np.sin(th)
+    out = [pos]
+    for off in CHILDREN.values():
+        x, y, z = off
+        # right-handed rotation about +Y: x' = c x + s z, z' = -s x + c z
+        out.append(pos + np.stack([c * x + s * z, np.full_like(c, y), -s * x + c * z], axis=1))
+    return np.stack(out, axis=1)
+
+
+def write_bvh(path, pos, yaw, fps):
+    lines = ["HIERARCHY", "ROOT Hips", "{", "  OFFSET 0.0 0.0 0.0",
+             "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
+    for name, (x, y, z) in CHILDREN.items():
+        lines += [f"  JOINT {name}", "  {", f"    OFFSET {x} {y} {z}", "    CHANNELS 3 Zrotation Xrotation Yrotation",
+                  "    End Site", "    {", f"      OFFSET {x * 0.2} {y * 0.2} {z * 0.2}", "    }", "  }"]
+    lines += ["}", "MOTION", f"Frames: {len(pos)}", f"Frame Time: {1.0 / fps:.10f}"]
+    for p, a in zip(pos, yaw, strict=True):
+        lines.append(f"{p[0]:.6f} {p[1]:.6f} {p[2]:.6f} 0.0 0.0 {a:.6f} " + "0.0 0.0 0.0 " * len(CHILDREN))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def capture(n_frames, fps, noise_cm, seed=0):
+    """(F, M, 3) markers in Blender metres: the 3 joints (+noise) and 5 distractors, names."""
+    pos, yaw = root_motion(n_frames, fps)
+    joints = joint_world(pos, yaw)
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_frames)[:, None, None] / fps
+    distractors = 50 * np.sin(rng.uniform(0.5, 3, (1, 5, 3)) * t + rng.uniform(0, 6, (1, 5, 3))) + \
+        rng.uniform(-100, 100, (1, 5, 3))
+    markers_cm = np.concatenate([distractors[:, :2], joints, distractors[:, 2:]], axis=1)
+    markers_cm = markers_cm + rng.normal(0, noise_cm, markers_cm.shape)
+    markers_cm[100:130, 3] = np.nan  # a gap in the hand marker
+    names = ["D1", "D2", "Hips_m", "Hand_m", "Foot_m", "D3", "D4", "D5"]
+    return units.file_to_blender(markers_cm, "cm", "Y"), names, joints
+
+
+@pytest.fixture
+def scene(tmp_path):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    return bpy.context.scene
+
+
+def import_trimmed(tmp_path, trim, skel_fps, capture_fps=120.0, n_frames=360):
+    """A BVH starting `trim` capture frames into a take, at `skel_fps`; returns (armature, fps)."""
+    step = capture_fps / skel_fps
+    pos, yaw = root_motion(n_frames, capture_fps)
+    idx = np.arange(trim, n_frames, step).round().astype(int)
+    path = tmp_path / "solved.bvh"
+    write_bvh(path, pos[idx], yaw[idx], skel_fps)
+    return recombine.import_skeleton(bpy.context, path, global_scale=0.01)
+
+
+@pytest.mark.parametrize("trim, skel_fps", [(17, 120.0), (10, 60.0)])
+def test_bvh_offset_rate_and_residual(scene, tmp_path, trim, skel_fps):
+    markers, names, joints_cm = capture(360, 120.0, noise_cm=0.05)
+    arm, fps = import_trimmed(tmp_path, trim, skel_fps)
+    assert fps == pytest.approx(skel_fps)
+    assert arm.type == 'ARMATURE' and {"Hips", "LeftHand", "RightFoot"} <= set(arm.data.bones.keys())
+    result = recombine.align_skeleton(bpy.context, arm, markers, names, capture_fps=120.0, first_frame=1,
+                                      skeleton_fps=fps)
+    assert result.offset == pytest.approx(trim)  # capture frame index of BVH frame 0, to the frame
+    assert result.joints == ["LeftHand", "RightFoot"]
+    assert result.matched_markers == ["Hand_m", "Foot_m"]
+    assert result.residual_m < 0.002  # 0.5 mm noise per axis
+    assert recombine.scene_fps(scene) == pytest.approx(120.0)
+    # the skeleton now sits on its markers: BVH frame i at scene frame 1 + trim + i * (120 / fps)
+    step = 120.0 / skel_fps
+    for i in (3, 40, 100):
+        frame = 1 + trim + i * step
+        scene.frame_set(int(round(frame)))
+        hand = np.array(arm.matrix_world @ arm.pose.bones["LeftHand"].head)
+        expected = units.file_to_blender(joints_cm[int(round(trim + i * step)), 1], "cm", "Y")
+        np.testing.assert_allclose(hand, expected, atol=1e-4)
+    assert arm[recombine.PROP_OFFSET] == pytest.approx(trim)
+
+
+def test_manual_offset_override(scene, tmp_path):
+    markers, names, _ = capture(360, 120.0, noise_cm=0.05)
+    arm, fps = import_trimmed(tmp_path, 17, 120.0)
+    result = recombine.align_skeleton(bpy.context, arm, markers, names, capture_fps=120.0, first_frame=1,
+                                      skeleton_fps=fps, offset=25)
+    assert result.offset == 25 and not result.automatic
+    assert result.residual_m > 0.01  # 8 frames late: the hand is centimetres off its marker
+    first, _ = recombine.action_frame_range(arm)
+    assert first == 1 + 25  # BVH frame 0 at scene frame 1 + 25
+
+
+def test_missing_or_wrong_file_is_a_clear_error(scene, tmp_path):
+    with pytest.raises(recombine.SkeletonError, match="no such skeleton file"):
+        recombine.import_skeleton(bpy.context, tmp_path / "nope.bvh")
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n")
+    with pytest.raises(recombine.SkeletonError, match="bad.bvh"):
+        recombine.import_skeleton(bpy.context, bad)
+
+
+def test_rope_end_attached_to_hand_follows_the_bone(scene, tmp_path):
+    markers, names, joints_cm = capture(360, 120.0, noise_cm=0.0)
+    arm, fps = import_trimmed(tmp_path, 0, 120.0)
+    recombine.align_skeleton(bpy.context, arm, markers, names, capture_fps=120.0, first_frame=1, skeleton_fps=fps)
+    frames = np.arange(1, 361)
+    hand_path = recombine.sample_bone_heads(scene, arm, ["LeftHand"], frames)[:, 0]
+    # rope end 0: 3 cm from the hand for the whole take but the first 40 frames; end 1 far away
+    held = hand_path + np.array([0.0, 0.0, 0.03])
+    held[:40] += 0.5
+    from ropemocap_addon.blender import anim_keys
+    ends = []
+    for name, path in (("Rope end A", held), ("Rope end B", hand_path + 1.0)):
+        ob = bpy.data.objects.new(name, None)
+        scene.collection.objects.link(ob)
+        anim_keys.key_vector(ob, "location", frames, path)
+        ends.append(ob)
+    attached = recombine.attach_rope_ends(bpy.context, arm, ends, frames, radius_m=0.05)
+    assert [(a.rope_end, a.bone) for a in attached] == [("Rope end A", "LeftHand")]
+    assert attached[0].fraction == pytest.approx(320 / 360)
+    assert attached[0].mean_distance_m == pytest.approx(0.03, abs=1e-4)
+    end = ends[0]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+
+    def where(ob, frame):
+        scene.frame_set(frame)
+        return np.array(ob.evaluated_get(depsgraph).matrix_world.translation)
+
+    for frame in (41, 200, 333):  # held: on the hand bone, 3 cm off
+        np.testing.assert_allclose(where(end, frame), hand_path[frame - 1] + [0.0, 0.0, 0.03], atol=2e-3)
+    np.testing.assert_allclose(where(end, 10), held[9], atol=1e-6)  # not held yet: its tracked position
+    # move the skeleton: the held end goes with it; the end before the hold and the other end do not
+    before_b = where(ends[1], 200)
+    arm.location.x += 1.0
+    np.testing.assert_allclose(where(end, 200), hand_path[199] + [1.0, 0.0, 0.03], atol=2e-3)
+    np.testing.assert_allclose(where(end, 10), held[9], atol=1e-6)
+    np.testing.assert_allclose(where(ends[1], 200), before_b)
+
+
+def test_panel_path_import_skeleton_and_attach_operators(tmp_path):
+    """The operators on a take built by the add-on: markers sampled from the character empties
+    (gaps from their keyed visibility), the hold offered, then attached by the second operator."""
+    from ropemocap_addon.blender import build_character, build_rope, import_session, session_store
+    from ropemocap_addon.core.session import Session
+    from ropemocap_addon.core.tracker.api import OBSERVED, TrackResult
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    n = 300
+    pos, yaw = root_motion(n, 120.0)
+    joints = joint_world(pos, yaw)  # (F, 3, 3) cm
+    body = np.stack([joints[:, 0] + [0, 0, 8.0], joints[:, 1] + [3.0, 0, 0], joints[:, 2] + [0, 0, 4.0]], axis=1)
+    body[50:70, 1] = np.nan  # the hand marker is occluded for a while
+    rope = np.stack([joints[:, 1] + [0, -2.0, 0], joints[:, 1] + [0, -60.0, 0]], axis=1)  # end 0 in the fist
+    dense = np.concatenate([rope, body], axis=1).astype(np.float32)
+    session = Session.from_dense(dense, names=[f"Unlabeled {i}" for i in range(5)], fps=120.0, units="cm",
+                                 up_axis="Y", frame_numbers=np.arange(n) + 1)
+    take = import_session.build_take(bpy.context, session, "T")
+    stored, options = session_store.load(take)
+    frag = stored.fragment_ids
+    point_trace = np.where(frag < 2, frag, -1).astype(np.int32)
+    index = np.full((n, 2), -1, np.int64)
+    for i in np.flatnonzero(point_trace >= 0):
+        index[stored.point_frame_index[i], point_trace[i]] = i
+    result = TrackResult(frame_numbers=stored.frame_numbers, rope=rope.astype(np.float32),
+                         rope_status=np.full((n, 2), OBSERVED, np.uint8), rope_point_index=index,
+                         point_trace=point_trace, point_track=np.where(frag >= 2, frag - 2, -2).astype(np.int32),
+                         rest_spacing=np.array([58.0]), init_frame=1)
+    build_rope.build(bpy.context, take, result, options)
+    build_character.build(bpy.context, take, stored, result, options)
+    bpy.context.scene.ropemocap.take = take
+
+    idx = np.arange(15, n)
+    path = tmp_path / "solved.bvh"
+    write_bvh(path, pos[idx], yaw[idx], 120.0)
+    assert bpy.ops.ropemocap.import_skeleton(filepath=str(path), scale_mode="CUSTOM", scale=0.01) == {'FINISHED'}
+    arm = recombine.skeleton_of(take)
+    assert arm[recombine.PROP_OFFSET] == pytest.approx(15)
+    assert arm[recombine.PROP_RESIDUAL] == pytest.approx(0.035, abs=1e-3)  # 3 cm hand, 4 cm foot marker
+    assert "T Rope 01 -> LeftHand" in arm[recombine.PROP_HOLDS]  # offered, not attached yet
+    end = bpy.data.objects["T Rope 01"]
+    assert not end.constraints
+    assert bpy.ops.ropemocap.attach_rope_ends() == {'FINISHED'}
+    assert [c.name for c in end.constraints] == ["Hold"] and end.constraints[0].target.parent_bone == "LeftHand"
+    # a second import replaces the skeleton and its hold instead of piling them up
+    assert bpy.ops.ropemocap.import_skeleton(filepath=str(path), scale_mode="CUSTOM", scale=0.01) == {'FINISHED'}
+    assert len([ob for ob in bpy.data.objects if ob.type == 'ARMATURE']) == 1
+    assert not end.constraints and not any(ob.name.endswith(" hold") for ob in bpy.data.objects)
+
+
+def test_fbx_at_half_rate(tmp_path):
+    """An FBX (written by Blender's FBX exporter from a 60 fps BVH) into a 120 fps take: the FBX
+    importer sets the scene to the file's rate; we read it, put the capture's back and resample."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    recombine.set_scene_fps(scene, 60.0)
+    arm, _ = import_trimmed(tmp_path, 10, 60.0)  # BVH frame 0 = capture frame 10
+    scene.frame_start, scene.frame_end = recombine.action_frame_range(arm)
+    bpy.ops.object.select_all(action='DESELECT')
+    arm.select_set(True)
+    fbx = tmp_path / "solved.fbx"
+    assert bpy.ops.export_scene.fbx(filepath=str(fbx), use_selection=True, bake_anim=True, add_leaf_bones=False,
+                                    bake_anim_use_all_actions=False, bake_anim_use_nla_strips=False,
+                                    bake_anim_simplify_factor=0.0) == {'FINISHED'}
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    recombine.set_scene_fps(scene, 120.0)
+    arm, fps = recombine.import_skeleton(bpy.context, fbx)
+    assert fps == pytest.approx(60.0) and recombine.scene_fps(scene) == pytest.approx(120.0)
+    first_key, _ = recombine.action_frame_range(arm)  # the FBX frame (at 60 fps) holding BVH frame 0
+    markers, names, _ = capture(360, 120.0, noise_cm=0.05)
+    result = recombine.align_skeleton(bpy.context, arm, markers, names, capture_fps=120.0, first_frame=1,
+                                      skeleton_fps=fps)
+    # the offset is the capture frame of the FBX's time 0: `first_key` 60 fps frames before capture frame 10
+    assert result.offset == pytest.approx(10 - 2 * first_key)
+    assert result.residual_m < 0.002
+    assert recombine.action_frame_range(arm)[0] == 1 + 10  # BVH frame 0 lands on capture frame 10

@@ -1,0 +1,140 @@
+"""Registration and the UI's wiring: operators, the File ▸ Import entry, the sidebar panels.
+
+Panels cannot be drawn without a window, so their draw() runs on a recording
+stand-in for UILayout: every property it shows must exist on the object it
+names, and every operator button must be a registered operator.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+
+pytestmark = [
+    pytest.mark.blender,
+    pytest.mark.skipif(importlib.util.find_spec("bpy") is None, reason="needs bpy"),
+]
+
+if importlib.util.find_spec("bpy") is not None:
+    import bpy
+
+    from ropemocap_addon.blender import import_session, panel, registration, track_ops
+
+OPERATORS = ["import_session", "set_rope_markers", "select_rope_markers", "auto_detect_rope", "track_rope",
+             "jump_to_gap", "select_invented"]
+
+
+def test_operators_registered_with_register_and_undo():
+    for name in OPERATORS:
+        rna = getattr(bpy.ops.ropemocap, name).get_rna_type()  # KeyError when not registered
+        assert rna.identifier.startswith("ROPEMOCAP_OT_")
+    for cls in track_ops.classes + (import_session.ROPEMOCAP_OT_import_session,):
+        assert {"REGISTER", "UNDO"} <= set(cls.bl_options), cls.__name__
+        assert cls.bl_idname.startswith("ropemocap.") and cls.bl_idname == cls.bl_idname.lower()
+
+
+def test_import_menu_entry_and_scene_settings():
+    draw_funcs = bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()
+    assert import_session.menu_func_import in draw_funcs
+    scene_props = bpy.types.Scene.bl_rna.properties
+    assert "ropemocap" in scene_props
+    rna = bpy.context.scene.ropemocap.bl_rna.properties
+    for name in ("gamma_m", "max_temp_markers", "init_window", "method", "online", "take"):
+        assert rna[name].description, f"{name} needs a plain-words description"
+    assert "metres" in rna["gamma_m"].description and "frames" in rna["init_window"].description.lower()
+
+
+class Recorder:
+    """Stands in for bpy.types.UILayout: accepts any layout call, records props and operators."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):
+        return self._call(name)
+
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+
+    def _call(self, name):
+        def call(*args, **kw):
+            if name == "prop":
+                self.log["props"].append((args[0], args[1]))
+            elif name == "operator":
+                self.log["operators"].append(args[0])
+                return OpProps()
+            elif name == "template_list":
+                self.log["props"].append((args[2], args[3]))
+            elif name == "panel":
+                return Recorder(self.log), Recorder(self.log)
+            return Recorder(self.log)
+        return call
+
+
+class OpProps:
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+
+
+@pytest.mark.parametrize("with_results", [False, True])
+def test_panels_draw_only_real_properties_and_operators(clean_scene, with_results):
+    props = clean_scene.ropemocap
+    if with_results:
+        item = props.results.add()
+        item.name = "Take Rope 01"
+        props.rope_markers.add().name = "Unlabeled 1000"
+    log = {"props": [], "operators": []}
+
+    class Ctx:
+        scene = clean_scene
+
+    for cls in panel.classes:
+        if issubclass(cls, bpy.types.Panel):
+            fake = type("P", (), {"layout": Recorder(log)})()
+            cls.draw(fake, Ctx)
+    assert log["operators"], "the panels show no buttons"
+    for idname in log["operators"]:
+        module, name = idname.split(".")
+        getattr(getattr(bpy.ops, module), name).get_rna_type()
+    for data, name in log["props"]:
+        assert name in data.bl_rna.properties, f"panel shows unknown property {name!r}"
+
+
+def test_unregister_and_register_again():
+    registration.unregister()
+    with pytest.raises(KeyError):
+        bpy.ops.ropemocap.track_rope.get_rna_type()
+    assert not hasattr(bpy.types.Scene, "ropemocap")
+    registration.register()
+    bpy.ops.ropemocap.track_rope.get_rna_type()
+    assert hasattr(bpy.types.Scene, "ropemocap")
+
+
+def test_overlay_finds_the_picked_markers_in_rope_order(clean_scene):
+    from rope_scene import N_ROPE, make_session
+
+    from ropemocap_addon.blender import overlay
+
+    session, _rope, names = make_session()
+    import_session.build_take(bpy.context, session, "Overlay")
+    clean_scene.frame_set(11)
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(ob.get("ropemocap_fragment") in names[::-1])
+    bpy.ops.ropemocap.set_rope_markers()
+    found = overlay._marker_objects(bpy.context)
+    assert [ob["ropemocap_fragment"] for ob in found] == names and len(found) == N_ROPE
+    clean_scene.ropemocap.show_order = False
+    assert overlay._marker_objects(bpy.context) == []
+
+
+def test_import_options_side_panel_shows_real_options():
+    log = {"props": [], "operators": []}
+    fake = type("Op", (), {"layout": Recorder(log)})()
+    import_session.ROPEMOCAP_OT_import_session.draw(fake, None)
+    shown = [name for _data, name in log["props"]]
+    rna = bpy.ops.ropemocap.import_session.get_rna_type().properties
+    assert shown and all(name in rna for name in shown)
+    for option in ("units_override", "global_scale", "up_axis_override", "set_scene_fps", "set_frame_range",
+                   "start_frame", "display_type", "display_size", "marker_empties"):
+        assert option in shown, option

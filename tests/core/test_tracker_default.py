@@ -1,0 +1,224 @@
+"""The default method on small hand-made takes whose right answer is known.
+
+The fixture is a rope of R markers, 0.1 m apart along a gentle arc, turning
+rigidly (so the true spacing never changes) and drifting, plus character
+points on a body 1.5 m away; single samples are deleted to make gaps.
+"""
+
+import numpy as np
+import pytest
+
+from ropemocap_addon.core.session import Session
+from ropemocap_addon.core.tracker import Cancelled, RopeSelection, TrackError, TrackParams, track
+from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
+from ropemocap_addon.core.tracker.chain import chain_order
+
+SPACING = 0.1
+
+
+def rope_take(n_frames=200, n_rope=10, n_char=12, fps=120.0, turn_hz=0.5, seed=0):
+    """-> dense (F, M, 3) metres: columns 0..R-1 the rope (top end first), then character points.
+    Still for 0.3 s, then turning at turn_hz about the vertical and drifting."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_frames) / fps
+    s = np.arange(n_rope) * SPACING
+    # hanging arc in the x-y plane: chord spacing exact under rigid motion
+    ang = np.linspace(-0.3, 0.3, n_rope - 1)
+    seg = np.stack([np.sin(ang), -np.cos(ang), np.zeros_like(ang)], 1) * SPACING
+    shape = np.vstack([[0, 0, 0], np.cumsum(seg, axis=0)])
+    assert len(shape) == len(s)
+    moving = np.maximum(t - 0.3, 0.0)  # still for the first 0.3 s (the init window)
+    theta = 2 * np.pi * turn_hz * moving
+    c, si = np.cos(theta), np.sin(theta)
+    rot = np.zeros((n_frames, 3, 3))
+    rot[:, 0, 0], rot[:, 0, 2], rot[:, 2, 0], rot[:, 2, 2], rot[:, 1, 1] = c, si, -si, c, 1
+    centre = np.stack([0.3 * moving, 1.5 + 0.05 * np.sin(3 * moving), np.zeros_like(t)], 1)
+    rope = np.einsum("fij,rj->fri", rot, shape) + centre[:, None]
+    body = np.array([1.5, 1.0, 0.0]) + rng.normal(0, 0.25, (n_char, 3))
+    char = body[None] + 0.05 * np.sin(2 * np.pi * t[:, None, None] + rng.uniform(0, 6, (1, n_char, 1)))
+    return np.concatenate([rope, char], axis=1)
+
+
+def session_of(dense, ids=True):
+    names = [f"m{i}" for i in range(dense.shape[1])] if ids else None
+    return Session.from_dense(dense, names=names, fps=120.0, units="m", up_axis="Y")
+
+
+def truth_marker(session, dense):
+    """(N,) column index of every point (the session keeps column order within a frame)."""
+    present = np.all(np.isfinite(dense), axis=2)
+    return np.broadcast_to(np.arange(dense.shape[1]), present.shape)[present]
+
+
+def rope_names(n_rope=10):
+    return [f"m{i}" for i in range(n_rope)]
+
+
+def check_labels(session, dense, result, n_rope=10):
+    """Every observed rope sample is the right marker; returns (F, R) bool truth visibility."""
+    col = truth_marker(session, dense)
+    obs = result.rope_status == OBSERVED
+    got = col[result.rope_point_index[obs]]
+    want = np.broadcast_to(np.arange(n_rope), obs.shape)[obs]
+    np.testing.assert_array_equal(got, want)
+    return np.all(np.isfinite(dense[:, :n_rope]), axis=2)
+
+
+@pytest.mark.parametrize("ids", [True, False])
+def test_forward_and_backward_from_a_middle_init_frame(ids):
+    dense = rope_take()
+    s = session_of(dense, ids)
+    sel = RopeSelection(kind="ids", names=rope_names()) if ids else RopeSelection(
+        kind="points", point_indices=np.arange(s.offsets[100], s.offsets[100] + 10))
+    r = track(s, sel, 100)
+    vis = check_labels(s, dense, r)
+    # every sample of every frame, before and after the init frame, is observed (nothing is missing)
+    assert vis.all() and (r.rope_status == OBSERVED).all()
+    assert r.n_traces == 10
+    np.testing.assert_allclose(r.rest_spacing, SPACING, atol=1e-4)
+    # no character point is rope; every character point has a trajectory (12 of them, one each)
+    assert np.all(r.point_track[truth_marker(s, dense) >= 10] >= 0)
+    assert r.point_track.max() + 1 == 12
+
+
+def test_assignment_is_one_to_one():
+    dense = rope_take()
+    # two markers merge into one point for 10 frames (marker 5 drawn onto marker 4's position)
+    dense[60:70, 5] = np.nan
+    dense[60:70, 4] = 0.5 * (rope_take()[60:70, 4] + rope_take()[60:70, 5])
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    pidx = r.rope_point_index
+    for k in range(s.n_frames):
+        taken = pidx[k][pidx[k] >= 0]
+        assert len(np.unique(taken)) == len(taken)
+    # point_trace agrees with rope_point_index and no point is both rope and character
+    rows = np.flatnonzero(r.point_trace >= 0)
+    assert len(rows) == np.count_nonzero(pidx >= 0)
+    assert np.all(r.point_track[rows] == -2)
+    assert np.all(r.point_track[r.point_trace < 0] >= -1)
+    assert np.all(r.rope_status[60:70, 5] == INVENTED)
+
+
+def test_gap_bridged_from_both_sides_beats_online():
+    true = rope_take(turn_hz=1.0)
+    dense = true.copy()
+    dense[80:110, 0] = np.nan  # the top end marker vanishes for 30 frames (0.25 s)
+    s = session_of(dense)
+    sel = RopeSelection(kind="ids", names=rope_names())
+    off = track(s, sel, 0)
+    on = track(s, sel, 0, TrackParams(online=True))
+    check_labels(s, dense, off)
+    assert np.all(off.rope_status[80:110, 0] == INVENTED)
+    assert np.all(off.rope_status[110:, 0] == OBSERVED)
+    err_off = np.linalg.norm(off.rope[80:110, 0] - true[80:110, 0], axis=1)
+    err_on = np.linalg.norm(on.rope[80:110, 0] - true[80:110, 0], axis=1)
+    # the rope turns 1 rev/s: 30 frames is a quarter turn. Both-ends repair stays within 2 cm
+    # and is better than the causal estimate.
+    assert err_off.max() < 0.02
+    assert err_off.mean() < err_on.mean()
+
+
+def test_reacquires_three_neighbours_that_vanish_for_20_frames():
+    true = rope_take(turn_hz=1.0)
+    dense = true.copy()
+    dense[100:120, 4:7] = np.nan
+    s = session_of(dense)
+    for params in (TrackParams(), TrackParams(online=True)):
+        r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, params)
+        check_labels(s, dense, r)
+        assert np.all(r.rope_status[100:120, 4:7] == INVENTED)
+        # re-acquired on the very frame they come back
+        assert np.all(r.rope_status[120:, 4:7] == OBSERVED)
+        err = np.linalg.norm(r.rope[100:120, 4:7] - true[100:120, 4:7], axis=2)
+        assert err.max() < 0.03
+
+
+def test_ghosts_near_the_rope_are_rejected():
+    true = rope_take()
+    rng = np.random.default_rng(3)
+    ghosts = np.full((true.shape[0], 2, 3), np.nan)
+    # ghost 1: while marker 3 is missing, a reflection 4 cm from it along the rope towards marker 4:
+    # inside γ (5.8 cm) of the prediction, but 14 cm from marker 2 (rest 10 cm, reach 12 cm)
+    dense = np.concatenate([true, ghosts], axis=1)
+    dense[50:60, 3] = np.nan
+    along = true[50:60, 4] - true[50:60, 3]
+    dense[50:60, 10 + 12] = true[50:60, 3] + 0.4 * along
+    # ghost 2: a 5-frame reflection 4 cm from marker 7 while marker 7 is visible
+    dense[120:125, 10 + 13] = true[120:125, 7] + rng.normal(0, 0.01, 3) + np.array([0.04, 0, 0])
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    check_labels(s, dense, r)
+    col = truth_marker(s, dense)
+    assert not np.any(r.point_trace[col >= 22] >= 0)
+    assert np.all(r.rope_status[60:, 3] == OBSERVED)
+
+
+def test_rope_end_next_to_a_hand_marker_is_not_taken():
+    true = rope_take()
+    dense = true.copy()
+    # a "hand" marker 4 cm from the bottom end marker 9 all along; marker 9 vanishes for 15 frames
+    hand = true[:, 9] + np.array([0.04, 0.0, 0.0])
+    dense = np.concatenate([dense, hand[:, None]], axis=1)
+    dense[90:105, 9] = np.nan
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    check_labels(s, dense, r)
+    assert np.all(r.rope_status[90:105, 9] == INVENTED)
+    assert np.all(r.rope_status[105:, 9] == OBSERVED)
+
+
+def test_ordering_along_a_coiled_rope():
+    # a helix: 3 turns of radius 0.3 m, 0.25 m between turns, markers 0.1 m apart along it
+    n = 50
+    arc = np.arange(n) * SPACING
+    per_turn = np.sqrt((2 * np.pi * 0.3) ** 2 + 0.25 ** 2)
+    ph = 2 * np.pi * arc / per_turn
+    helix = np.stack([0.3 * np.cos(ph), 2.0 - 0.25 * arc / per_turn, 0.3 * np.sin(ph)], 1)
+    perm = np.random.default_rng(1).permutation(n)
+    order = chain_order(helix[perm])
+    assert list(perm[order]) in (list(range(n)), list(range(n))[::-1])
+    # through track(): a still coil selected by a box; trace 0 is the top end
+    dense = np.repeat(helix[perm][None], 40, axis=0)
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="box", box=np.array([[-1, 0, -1], [1, 3, 1]])), 0)
+    col = truth_marker(s, dense)
+    assert list(perm[col[r.rope_point_index[0]]]) == list(range(n))
+
+
+def test_selection_errors_are_clear():
+    s = session_of(rope_take(n_frames=40))
+    with pytest.raises(TrackError, match="unknown marker name 'nope'"):
+        track(s, RopeSelection(kind="ids", names=["m0", "nope"]), 0)
+    with pytest.raises(TrackError, match="holds no point"):
+        track(s, RopeSelection(kind="box", box=np.array([[9, 9, 9], [10, 10, 10]])), 0)
+    with pytest.raises(TrackError, match="init frame 500 is not in the take"):
+        track(s, RopeSelection(kind="ids", names=rope_names()), 500)
+    with pytest.raises(TrackError, match="at least 3"):
+        track(s, RopeSelection(kind="ids", names=["m0", "m1"]), 0)
+
+
+def test_progress_false_cancels():
+    s = session_of(rope_take(n_frames=40))
+    seen = []
+
+    def progress(f):
+        seen.append(f)
+        return len(seen) < 2
+
+    with pytest.raises(Cancelled):
+        track(s, RopeSelection(kind="ids", names=rope_names()), 0, progress=progress)
+    assert seen[0] == 0.0
+
+
+def test_auto_detection_finds_the_hanging_rope_and_refuses_clutter():
+    dense = rope_take(n_frames=60, turn_hz=0.0)
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="auto"), 0)
+    col = truth_marker(s, dense)
+    assert list(col[r.rope_point_index[0]]) == list(range(10))
+    assert any("confidence" in n for n in r.notes)
+    # only the character's random markers: no evenly spaced smooth chain -> refuse
+    s2 = session_of(dense[:, 10:])
+    with pytest.raises(TrackError, match="automatic detection"):
+        track(s2, RopeSelection(kind="auto"), 0)
