@@ -51,6 +51,7 @@ def test_a_tracker_7_mm_off_scores_7_mm_on_every_gap(monkeypatch):
         assert len(recs) == 2 * (1 + 3) * 2  # per_case gaps of each case, one record per held-back marker
         np.testing.assert_allclose(np.concatenate([r.errors_mm for r in recs]), 7.0, atol=1e-3)
         assert not any(r.lost for r in recs)
+        np.testing.assert_allclose([r.edge_mm for r in recs], 7.0, atol=1e-3)  # right on both sides
         s = res.labelling[m]
         assert s.right_trace_pct > 99.9 and s.false_rope_pct == 0.0 and s.swaps == 0
         assert s.all_within_pct == 100.0
@@ -58,6 +59,7 @@ def test_a_tracker_7_mm_off_scores_7_mm_on_every_gap(monkeypatch):
     keys = {m: sorted((r.start_frame, r.marker, r.length) for r in res.records if r.method == m)
             for m in accuracy.METHODS}
     assert all(k == keys["linear"] for k in keys.values())
+    assert all(r.edge_mm is None for r in res.records if r.method in accuracy.BASELINES)
 
 
 @needs_sample

@@ -116,7 +116,7 @@ def test_bvh_joints_reproduce_the_hand_and_foot_markers(floor_drag_bvh):
         wrist_mid = 0.5 * (markers[:, cn.index(side + "WRA")] + markers[:, cn.index(side + "WRB")])
         np.testing.assert_allclose(hand, wrist_mid, atol=2e-5)  # m; BVH text keeps 6 decimals
     # every marker, rebuilt from the parsed joints and its attachment offset
-    for k, (name, joint, offset) in enumerate(MARKERS):
+    for name, joint, offset in MARKERS:
         j = names.index(joint)
         rebuilt = pos[:, j] + rot[:, j] @ np.asarray(offset)
         np.testing.assert_allclose(rebuilt, markers[:, cn.index(name)], atol=5e-5, err_msg=name)

@@ -81,6 +81,10 @@ class GapRecord:
     #: (n,) float64 error per held-back frame in mm; None when the method gave no position
     errors_mm: np.ndarray | None
     lost: bool
+    #: trackers only: error (mm) of the marker's trace at the frame just before and just after the
+    #: gap, where the marker is seen; a large one means the trace was already (or still) on the wrong
+    #: point, i.e. a labelling failure rather than a gap-repair one. None for the baselines.
+    edge_mm: tuple[float, float] | None = None
 
 
 @dataclass
@@ -225,6 +229,7 @@ def run_session(name: str, session: Session, truth, lengths, markers_held, per_c
                                       alone=False)
         dense = np.where((table >= 0)[..., None], gapped.points[np.maximum(table, 0)].astype(np.float64), np.nan)
         estimates = {m: {} for m in METHODS}
+        edges = {}  # (tracker, gap, marker) -> errors at the frames around the gap
         for g in run:
             for j in g.markers:
                 for m in BASELINES:
@@ -243,12 +248,17 @@ def run_session(name: str, session: Session, truth, lengths, markers_held, per_c
                 for j in g.markers:
                     r = marker_trace[j]
                     estimates[m][(g, j)] = None if r < 0 else res.rope[g.start:g.stop, r]
+                    if r >= 0:
+                        around = [g.start - 1, g.stop]
+                        e = gap_errors_mm(res.rope[around, r], truth.rope[around, j], mm)
+                        edges[(m, g, j)] = (float(e[0]), float(e[1]))
         for m in METHODS:
             for (g, j), est in estimates[m].items():
                 err = gap_errors_mm(est, truth.rope[g.start:g.stop, j], mm)
                 result.records.append(GapRecord(
                     session=name, method=m, n_markers=g.n_markers, length=g.length, marker=j,
-                    start_frame=int(session.frame_numbers[g.start]), errors_mm=err, lost=is_lost(err)))
+                    start_frame=int(session.frame_numbers[g.start]), errors_mm=err, lost=is_lost(err),
+                    edge_mm=edges.get((m, g, j))))
 
     log(f"  {name}: labelling on the untouched session")
     for m, kwargs in TRACKERS.items():

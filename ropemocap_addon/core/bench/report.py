@@ -72,6 +72,32 @@ def labelling_table(results) -> list[str]:
     return lines
 
 
+#: a trace further than this from its marker next to a gap is on the wrong point there (mm)
+EDGE_OFF_MM = 50.0
+
+
+def diagnosis_table(results, trackers) -> list[str]:
+    """Per session and tracker: how often the trace was already wrong next to the gap (labelling, not
+    gap repair), and the error over the marker-gaps where it was right on both sides."""
+    lines = ["| session | tracker | marker-gaps | trace > 5 cm off just before the gap | ... just after | "
+             "mean / p95 error, all | mean / p95 error, right on both sides |",
+             "|---|---|---|---|---|---|---|"]
+    for res in results:
+        for m in trackers:
+            recs = [r for r in res.records if r.method == m]
+            if not recs:
+                continue
+            off_before = sum(r.edge_mm is None or not r.edge_mm[0] <= EDGE_OFF_MM for r in recs)
+            off_after = sum(r.edge_mm is None or not r.edge_mm[1] <= EDGE_OFF_MM for r in recs)
+            clean = [r for r in recs if r.edge_mm is not None and r.edge_mm[0] <= EDGE_OFF_MM
+                     and r.edge_mm[1] <= EDGE_OFF_MM]
+            n = len(recs)
+            lines.append(f"| {res.name} | {m} | {len(recs)} | {100.0 * off_before / n:.0f} % | "
+                         f"{100.0 * off_after / n:.0f} % | {cell(_summary(recs))} | "
+                         f"{cell(_summary(clean))} (×{len(clean)}) |")
+    return lines
+
+
 def _beats(ours: dict, other: dict) -> bool:
     """Ours loses no more gaps and has the lower mean error (or the other has nothing left to measure)."""
     if not ours["gaps"] or not other["gaps"]:
@@ -182,6 +208,15 @@ def markdown(results, methods, lengths, markers_held, ours, command, per_case) -
               "From the init (idle) frame to the end; traces matched to true markers by majority. A swap is a run "
               "of more than 5 frames where a trace follows another marker (a two-trace exchange counts two).", ""]
     lines += labelling_table(results) + [""]
+    trackers = [m for m in methods if any(r.edge_mm is not None for res in results for r in res.records
+                                          if r.method == m)]
+    if trackers:
+        lines += ["## Where the trackers' gap errors come from", "",
+                  "A trace more than 5 cm from its marker at the frame just before (or after) a held-back gap was "
+                  "already (or is still) on the wrong point: that error is labelling, not gap repair. The last "
+                  "column keeps only the marker-gaps where the trace is right on both sides (marker-gaps with no "
+                  "trace at all count as off).", ""]
+        lines += diagnosis_table(results, trackers) + [""]
     lines += ["## Per session", "", "![per session](accuracy_sessions.png)", ""]
     for res in results:
         for k in markers_held:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .motion import blend, body_to_world, hermite_keys, phase_from_rate, smoothstep
-from .rope import RopeParams
+from .rope import RopeParams, settle_shape
 from .skeleton import (
     ANKLE_HEIGHT_M,
     GRIP_OFFSETS,
@@ -24,6 +24,9 @@ from .skeleton import (
     SkeletonMotion,
     attach,
     build_motion,
+    occluder_spheres,
+    place_markers,
+    solid_spheres,
 )
 
 #: idle stretch at the start of every scenario (s)
@@ -110,8 +113,6 @@ def _grip(rot, pos, side: str, offsets=None) -> np.ndarray:
 def _finish(t, plan, fps, rope, pins_by_side, initial_fn, idle_end, holders, notes="", fixed_pins=None,
             grip_offsets=None):
     """Build the motion, the marker set, the occluders and the pins of a skeleton scenario."""
-    from .skeleton import occluder_spheres, place_markers, solid_spheres
-
     motion = build_motion(plan, fps)
     rot, pos = motion.world()
     markers, names = place_markers(rot, pos)
@@ -133,8 +134,6 @@ def _idle_end(t):
 
 def jump_rope(t, fps, rng):
     """Both hands turn a 2.8 m rope over the head and under the feet; the body hops each turn."""
-    from .rope import settle_shape
-
     f = len(t)
     base = _standing(t)
     rate = JUMP_RATE_HZ * (1 + 0.04 * rng.uniform(-1, 1))  # turns per second
@@ -178,8 +177,6 @@ JUMP_HOP_LAG_RAD = np.radians(195.0)  # measured: the rope passes under the feet
 
 def ribbon_swing(t, fps, rng):
     """One hand swings a 2.5 m rope (other end free): side circles, figure eights, overhead lasso."""
-    from .rope import settle_shape
-
     f = len(t)
     base = _standing(t)
     k = 1 + 0.05 * rng.uniform(-1, 1)
@@ -211,8 +208,6 @@ def ribbon_swing(t, fps, rng):
 
 def hook_pickup(t, fps, rng):
     """The rope hangs from a hook at rest; the right hand takes it off the hook and swings it."""
-    from .rope import settle_shape
-
     f = len(t)
     base = _standing(t)
     t_reach0, t_reach1, t_grab = IDLE_S + 0.5, IDLE_S + 1.5, IDLE_S + 1.8
@@ -248,8 +243,6 @@ def hook_pickup(t, fps, rng):
 
 def whip(t, fps, rng):
     """Overhead whip cracks: wind up over the shoulder, snap forward and down, every ~1.7 s."""
-    from .rope import settle_shape
-
     base = _standing(t)
     period = 1.7 * (1 + 0.04 * rng.uniform(-1, 1))
     idle = np.array([-0.22, 0.95, 0.35])
@@ -275,8 +268,6 @@ def whip(t, fps, rng):
 
 def floor_drag(t, fps, rng):
     """The character walks a wide circle dragging the rope behind along the floor."""
-    from .rope import settle_shape
-
     f = len(t)
     speed = 0.8 * (1 + 0.05 * rng.uniform(-1, 1)) * smoothstep(t, IDLE_S, IDLE_S + 1.0)
     dt = np.diff(t, prepend=t[:1])

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .tracklets import Tracklets
+from .tracklets import CHUNK, Tracklets
 
 
 def _greedy_pairs(a_idx, b_idx, cost, n_a, n_b):
@@ -39,24 +39,30 @@ def link_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarra
     """(N,) int32 point_track: character id per non-rope point, -1 noise, -2 rope points."""
     n = len(points)
     order = tracklets.order
-    is_rope_sorted = point_trace[order] >= 0
-    # piece starts in `order` space: a tracklet start, or the first non-rope point after a rope point
-    tl_start = np.zeros(n, dtype=bool)
-    tl_start[tracklets.start] = True
-    prev_rope = np.concatenate(([True], is_rope_sorted[:-1]))
-    starts = ~is_rope_sorted & (tl_start | prev_rope)
-    piece_sorted = np.cumsum(starts, dtype=np.int32) - 1
-    piece_sorted[is_rope_sorted] = -1
+    # per position in `order` (memory: one bool and one int32 per point, plus what the result needs)
+    is_rope_sorted = np.empty(n, dtype=bool)
+    for a in range(0, n, CHUNK):
+        is_rope_sorted[a:a + CHUNK] = point_trace[order[a:a + CHUNK]] >= 0
+    # a piece starts at a tracklet start or after a rope point, and ends before a rope point or
+    # a tracklet start (or at the end)
+    boundary = np.zeros(n + 1, dtype=bool)
+    boundary[tracklets.start] = True
+    boundary[n] = True
+    boundary[1:n] |= is_rope_sorted[:-1]
+    starts = ~is_rope_sorted & boundary[:n]
     p_start = np.flatnonzero(starts)  # (P,) into order
+    boundary[:n] |= is_rope_sorted
+    ends = ~is_rope_sorted & boundary[1:]
+    p_end = np.flatnonzero(ends)
+    del boundary, ends
+    piece_sorted = np.cumsum(starts, dtype=np.int32)
+    piece_sorted -= 1
+    del starts
+    piece_sorted[is_rope_sorted] = -1
     n_pieces = len(p_start)
     point_track = np.full(n, -2, dtype=np.int32)
     if n_pieces == 0:
         return point_track
-    # piece ends: last non-rope point before a piece start / rope point / tracklet start
-    nonrope_pos = np.flatnonzero(~is_rope_sorted)
-    piece_of_nonrope = piece_sorted[nonrope_pos]
-    p_end = nonrope_pos[np.concatenate((np.flatnonzero(np.diff(piece_of_nonrope)), [len(nonrope_pos) - 1]))]
-    del nonrope_pos, piece_of_nonrope, tl_start, prev_rope, starts
     first_pt, last_pt = order[p_start], order[p_end]
     f_first = _frame_of(offsets, first_pt)
     f_last = _frame_of(offsets, last_pt)
@@ -123,8 +129,11 @@ def link_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarra
         remap = np.full(len(heads), -1, dtype=np.int64)
         remap[keep_ids] = np.arange(len(keep_ids))
         piece_id = np.where(piece_id >= 0, remap[np.maximum(piece_id, 0)], -1)
-    nonrope = ~is_rope_sorted
-    point_track[order[nonrope]] = piece_id[piece_sorted[nonrope]].astype(np.int32)
+    piece_id = piece_id.astype(np.int32)
+    for a in range(0, n, CHUNK):  # chunked scatter: no N-sized temporaries
+        pid = piece_sorted[a:a + CHUNK]
+        m = pid >= 0
+        point_track[order[a:a + CHUNK][m]] = piece_id[pid[m]]
     return point_track
 
 

@@ -37,6 +37,7 @@ import numpy as np
 from .api import INVENTED, OBSERVED
 from .assign import greedy_assign
 from .errors import Cancelled
+from .geometry import chain_frame
 from .state import RopeArrays
 
 #: frames handled at once while some trace is free (bounds the candidate arrays)
@@ -45,25 +46,6 @@ BLOCK_FRAMES = 128
 END_LOCAL_GROWTH = 0.1
 #: a new fragment beside a rope end is compared with the ridden one over this long
 END_SWAP_SECONDS = 0.1
-
-
-def _chain_frame(p: np.ndarray):
-    """(n, 3, 3) points A, B, C along a chain -> (n, 3, 3) orthonormal frames (rows e1, e2, e3):
-    e1 along B->A, e2 the bend (C->B without its e1 part), e3 = e1 × e2. None when a chain is straight
-    or has coincident points (no bend to fix the roll)."""
-    u = p[:, 0] - p[:, 1]
-    w = p[:, 1] - p[:, 2]
-    nu = np.linalg.norm(u, axis=1)
-    if np.any(nu == 0):
-        return None
-    e1 = u / nu[:, None]
-    w = w - (w * e1).sum(axis=1)[:, None] * e1
-    nw = np.linalg.norm(w, axis=1)
-    if np.any(nw < 1e-3 * nu):
-        return None
-    e2 = w / nw[:, None]
-    e3 = np.cross(e1, e2)
-    return np.stack([e1, e2, e3], axis=1)
 
 
 class DefaultPass:
@@ -187,7 +169,7 @@ class DefaultPass:
         frames = k + step * rows
         t = self.cur[riding]
         pidx = tl.order[(tl.start[t] + (k - tl.first[t]))[None, :] + step * rows[:, None]]  # (n, Rr)
-        pts = self.points[pidx]  # (n, Rr, 3) float32
+        pts = np.take(self.points, pidx, axis=0)  # (n, Rr, 3) float32
         n_ok = n
         viol_row = -1
         adj = np.flatnonzero(np.diff(riding) == 1)
@@ -340,7 +322,7 @@ class DefaultPass:
         if len(riding):
             t = self.cur[riding]
             pidx = tl.order[tl.start[t] + (k - tl.first[t])]
-            pts = self.points[pidx]
+            pts = np.take(self.points, pidx, axis=0)
             adj = np.flatnonzero(np.diff(riding) == 1)
             if len(adj):
                 dd = pts[adj + 1] - pts[adj]
@@ -454,8 +436,8 @@ class DefaultPass:
             cols = np.searchsorted(riding, chain)
             then = a.pos[lk[i], chain].astype(np.float64)  # (3, 3)
             now = riding_pts[:, cols].astype(np.float64)  # (n, 3, 3)
-            m_then = _chain_frame(then[None])
-            m_now = _chain_frame(now)
+            m_then = chain_frame(then[None])
+            m_now = chain_frame(now)
             if m_then is None or m_now is None:
                 continue
             rel = m_then[0] @ (p_last[i] - then[0])  # the marker in the local frame at its last sight
@@ -469,7 +451,7 @@ class DefaultPass:
 
     def _gate(self, free, geom, cidx, crow):
         """(Fr, P) ok mask and cost of candidate points cidx (at block rows crow) for the free traces."""
-        cpos = self.points[cidx].astype(np.float64)  # (P, 3)
+        cpos = np.take(self.points, cidx, axis=0).astype(np.float64)  # (P, 3)
         pred = geom["pred"][crow]  # (P, Fr, 3)
         diff = cpos[:, None, :] - pred
         dist = np.sqrt(np.einsum("pfc,pfc->pf", diff, diff)).T  # (Fr, P)
