@@ -25,8 +25,37 @@ HAS_SLOTS = bpy.app.version >= (4, 4, 0)
 INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
 
 
+def _bootstrap_object_action(ob, action_name: str | None):
+    """4.4+: let Blender's C keying code make `ob`'s action, slot and channelbag, then drop its key.
+
+    Why: ``Action.slots.new()`` from Python costs time proportional to the
+    actions already in the file (5.0.1: 0.4 ms each at 6,000 actions, so an
+    import of thousands of empties goes quadratic); the path behind one
+    ``keyframe_insert`` makes the same action + slot in ~0.03 ms, flat.
+    Returns True when it worked.
+    """
+    try:
+        ok = ob.keyframe_insert("location", index=0, frame=0.0)
+    except (RuntimeError, TypeError):
+        return False
+    adt = ob.animation_data
+    if not ok or adt is None or adt.action is None or adt.action_slot is None:
+        return False
+    bag = _channelbag(adt.action, adt.action_slot)
+    for fc in list(bag.fcurves):
+        bag.fcurves.remove(fc)
+    if action_name and adt.action.name != action_name:
+        adt.action.name = action_name
+    return True
+
+
 def _ensure_action(id_block, action_name: str | None = None):
     """The action animating `id_block` (made when missing), and on 4.4+ its slot."""
+    if HAS_SLOTS and isinstance(id_block, bpy.types.Object) and (
+            id_block.animation_data is None or id_block.animation_data.action is None):
+        if _bootstrap_object_action(id_block, action_name):
+            adt = id_block.animation_data
+            return adt.action, adt.action_slot
     adt = id_block.animation_data or id_block.animation_data_create()
     action = adt.action
     if action is None:

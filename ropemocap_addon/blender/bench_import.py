@@ -8,8 +8,8 @@ Builds a take in memory (a random walk of `--markers` markers at `--fps` for
 * seconds to import the whole take with the add-on (bulk `foreach_set` keys),
   with one empty per fragment and with reused empties (marker_slots);
 * seconds to build a slice of the same data (`--slice-seconds`) with the add-on
-  and with `keyframe_insert` per frame and channel (what a naive script does),
-  and their ratio;
+  (best of 3) and with `keyframe_insert` per frame and channel (what a naive
+  script does), and their ratio, in wall and in this process's CPU seconds;
 * the saved .blend's size;
 * playback rate: frames/s of `scene.frame_set` over `--play-frames` frames.
 
@@ -143,9 +143,13 @@ def run(args):
     # --- the slice, both ways -------------------------------------------------------------------
     n_slice = min(session.n_frames, int(round(args.slice_seconds * args.fps)))
     part = slice_take(session, n_slice)
-    bpy.ops.wm.read_homefile(use_empty=True)
-    _, t_bulk_slice = clock(lambda: import_session.build_take(bpy.context, part, "slice bulk", reuse_empties=False))
-    c_bulk_slice = cpu["last"]
+    # the bulk import of the slice is short: best of 3 (the machine may be shared)
+    runs = []
+    for _ in range(3):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        _, t = clock(lambda: import_session.build_take(bpy.context, part, "slice bulk", reuse_empties=False))
+        runs.append((t, cpu["last"]))
+    t_bulk_slice, c_bulk_slice = min(runs)
     bpy.ops.wm.read_homefile(use_empty=True)
     _, t_insert_slice = clock(lambda: keyframe_insert_take(bpy.context, part, "slice insert"))
     c_insert_slice = cpu["last"]
@@ -181,9 +185,12 @@ def run(args):
                 path = os.path.join(tmp, "bench_import.blend")
                 _, t_save = clock(lambda path=path: bpy.ops.wm.save_as_mainfile(filepath=path, compress=False))
                 size = os.path.getsize(path)
+                _, t_zsave = clock(lambda path=path: bpy.ops.wm.save_as_mainfile(filepath=path + ".z",
+                                                                                 compress=True))
+                zsize = os.path.getsize(path + ".z")
                 _, t_load = clock(lambda path=path: bpy.ops.wm.open_mainfile(filepath=path))
                 print(f"  .blend: {size / 1e6:.0f} MB uncompressed (saved in {t_save:.1f} s, "
-                      f"opened in {t_load:.1f} s)")
+                      f"opened in {t_load:.1f} s); {zsize / 1e6:.0f} MB compressed (saved in {t_zsave:.1f} s)")
     print(f"keyframe_insert for the whole take at the slice's per-key rate: about "
           f"{t_insert_slice / keys_slice * session.n_points * 3 / 60:.0f} min")
     return 0

@@ -72,13 +72,6 @@ def visibility_keys(frame_index, scene_frames):
     return frames, hidden
 
 
-def key_visibility(ob, frame_index, scene_frames):
-    """Key `ob.hide_viewport` and `ob.hide_render` from :func:`visibility_keys`."""
-    frames, hidden = visibility_keys(frame_index, scene_frames)
-    for path in ("hide_viewport", "hide_render"):
-        anim_keys.key_property(ob, path, frames, hidden, interpolation="CONSTANT", group="Visibility")
-
-
 def animated_empty(name, collection, frame_index, locations, scene_frames, *, display_type="SPHERE",
                    size=0.02, role="marker", take_collection=None, current_frame=None):
     """A new empty in `collection` following `locations` and hidden where absent.

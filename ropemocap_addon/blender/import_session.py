@@ -9,8 +9,9 @@ What the scene gets, for a take called T:
   file gives, named after it (custom property ``ropemocap_fragment`` holds the
   exact fragment name, since Blender may add ".001" to object names). Formats
   without IDs are linked into short trajectories first (core.linking). Option
-  "Reuse Empties": one empty per slot of non-overlapping fragments instead
-  (marker_slots), for long takes.
+  "Marker Empties": Reuse (or Automatic, above AUTO_REUSE_FRAGMENTS
+  fragments) makes one empty per slot of non-overlapping fragments instead
+  (marker_slots), named "T Marker 001"..., for long takes.
 * Location keys at the frames the fragment has a sample, in Blender metres,
   Z-up, via ``core.units.file_to_blender(points, units, up_axis, scale)``;
   hidden (keyed hide_viewport/hide_render, CONSTANT) where it has none.
@@ -121,6 +122,10 @@ def build_take(context, session: Session, take_name: str, *, units_override="FIL
         scene.collection.children.link(take)
         lanes = _build_markers(linked, take, options, display_type, display_size, now)
         session_store.save(linked, take, options, lanes)
+        # a few facts for the panel (reading the stored session on every redraw would be slow)
+        take["ropemocap_frames"] = int(linked.n_frames)
+        take["ropemocap_fps"] = float(linked.fps)
+        take["ropemocap_fragments"] = len(linked.fragment_names)
     except BaseException:
         remove_take(take)
         raise

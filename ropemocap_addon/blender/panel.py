@@ -16,7 +16,11 @@ class ROPEMOCAP_UL_traces(bpy.types.UIList):
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
-        row.label(text=item.name, icon='OUTLINER_OB_EMPTY')
+        take = context.scene.ropemocap.take
+        label = item.name
+        if take is not None and label.startswith(take.name + " "):
+            label = label[len(take.name) + 1:]  # "Rope 05": the sidebar is narrow
+        row.label(text=label, icon='OUTLINER_OB_EMPTY')
         sub = row.row()
         sub.alignment = 'RIGHT'
         sub.alert = item.invented_percent > 20.0
@@ -51,7 +55,10 @@ class ROPEMOCAP_PT_main(_RopeMocapPanel, bpy.types.Panel):
         take = props.take
         if tags.is_take(take):
             n = sum(1 for ob in take.objects if tags.role_of(ob) == "marker")
-            layout.label(text=f"{n} marker empties", icon='EMPTY_DATA')
+            col = layout.column(align=True)
+            col.label(text=f"{n} marker empties, {take.get('ropemocap_fragments', n)} fragments", icon='EMPTY_DATA')
+            col.label(text=f"{take.get('ropemocap_frames', 0)} frames at {take.get('ropemocap_fps', 0.0):g} fps",
+                      icon='TIME')
 
 
 class ROPEMOCAP_PT_selection(_RopeMocapPanel, bpy.types.Panel):

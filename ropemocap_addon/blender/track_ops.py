@@ -300,6 +300,32 @@ def prepare(context) -> TrackJob:
     return TrackJob(take, session, options, selection, int(session.frame_numbers[k]), params_from(props))
 
 
+def _markers_in_trace_order(props, session, result):
+    """Re-list the picked markers in the tracker's trace order (trace 0 first).
+
+    The tracker picks the first end from the init window's average height, so
+    on a rope with level ends it may start from the other end than the list.
+    """
+    if props.selection_mode != "SELECTED" or session.fragment_ids is None:
+        return
+    try:
+        k0 = session.frame_index(int(result.init_frame))
+    except KeyError:
+        return
+    rows = np.asarray(result.rope_point_index[k0])
+    if np.any(rows < 0):
+        return
+    names = [session.fragment_names[int(session.fragment_ids[r])] for r in rows]
+    old = {m.name: m.height for m in props.rope_markers}
+    if sorted(names) != sorted(old) or names == list(old):
+        return
+    props.rope_markers.clear()
+    for n in names:
+        item = props.rope_markers.add()
+        item.name = n
+        item.height = old[n]
+
+
 def finish(context, job: TrackJob) -> str:
     """Build the rope (and character) objects from a finished job; returns the report line."""
     props = context.scene.ropemocap
@@ -314,6 +340,7 @@ def finish(context, job: TrackJob) -> str:
         _coll, n_char, noise = build_character.build(context, take, job.session, result, job.options)
     else:
         tags.remove_owned(build_character.ROLES, take)
+    _markers_in_trace_order(props, job.session, result)
     percent, longest = build_rope.trace_stats(result)
     props.clear_results()
     for j, ob in enumerate(_trace_objects(take)):
@@ -361,6 +388,12 @@ class ROPEMOCAP_OT_track_rope(bpy.types.Operator):
             line = finish(context, job)
         except UserError as exc:
             self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        except Exception as exc:  # a bug while building: keep no half-built rope
+            take = bpy.data.collections.get(job.take_name)
+            if tags.is_take(take):
+                tags.remove_owned(build_rope.ROLES + build_character.ROLES, take)
+            self.report({'ERROR'}, f"building the rope failed ({type(exc).__name__}: {exc}); please report this")
             return {'CANCELLED'}
         for note in getattr(job.result, "notes", []):
             self.report({'INFO'}, f"tracker: {note}")

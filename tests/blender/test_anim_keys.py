@@ -36,6 +36,11 @@ def test_bulk_keys_evaluate_to_the_values(clean_scene):
     # LINEAR between keys: frame 3 is one third of the way from frame 2 to frame 5.
     clean_scene.frame_set(3)
     assert tuple(ob.location) == pytest.approx(tuple(values[1] + (values[2] - values[1]) / 3), abs=1e-5)
+    # exactly our three curves: no stray key left from making the action (anim_keys._bootstrap_object_action)
+    assert sorted((fc.data_path, fc.array_index) for fc in anim_keys.fcurves_of(ob)) == [("location", i)
+                                                                                          for i in range(3)]
+    assert anim_keys.read_keys(anim_keys.find_fcurve(ob, "location", 0))[0].tolist() == frames.tolist()
+    assert ob.animation_data.action.name == "eAction"
     found = anim_keys.find_fcurve(ob, "location", 1)
     f_read, v_read = anim_keys.read_keys(found)
     assert f_read.tolist() == frames.tolist()

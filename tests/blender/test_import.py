@@ -155,6 +155,24 @@ def test_session_without_ids_is_linked_into_trajectories(clean_scene):
     assert zs == [-0.05, 0.05]
 
 
+def test_long_csv_without_names_is_linked_through_the_operator(clean_scene, tmp_path):
+    from ropemocap_addon.core import formats
+
+    # two markers 1 m apart rising 1 cm a frame, written with no IDs at all
+    frames = [np.array([[0.0, 1.0 + 0.01 * k, 0.0], [1.0, 1.0 + 0.01 * k, 0.0]]) for k in range(8)]
+    path = tmp_path / "no_ids.csv"
+    formats.write(Session.from_frames(frames, fps=100.0, units="m", up_axis="Y"), str(path), csv_layout="long")
+    session = _read(path)
+    assert session.fragment_ids is None or np.all(session.fragment_ids < 0)
+    assert bpy.ops.ropemocap.import_session(filepath=str(path)) == {"FINISHED"}
+    obs = markers(clean_scene.ropemocap.take)
+    assert len(obs) == 2
+    clean_scene.frame_set(8)
+    # Y up -> Z up: height 1.07 m at take frame 7
+    assert sorted((round(ob.location.x, 6), round(ob.location.z, 6)) for ob in obs.values()) == \
+        [(0.0, 1.07), (1.0, 1.07)]
+
+
 def test_empty_session_is_refused_and_scene_unchanged(clean_scene):
     session = Session.from_frames([np.zeros((0, 3))] * 4, fps=120.0)
     before = (len(bpy.data.objects), len(bpy.data.collections), len(bpy.data.texts))

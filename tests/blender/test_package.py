@@ -145,6 +145,18 @@ def test_missing_builder_is_a_clear_error(tmp_path):
         package.build_package(tmp_path, builder=tmp_path / "nope" / "blender_ext.py")
 
 
+def test_no_bpy_is_a_clear_error(tmp_path, monkeypatch):
+    real_find_spec = importlib.util.find_spec
+
+    def find_spec_without_bpy(name, *args):
+        return None if name == "bpy" else real_find_spec(name, *args)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec_without_bpy)
+    with pytest.raises(CommandError, match=r"has no bpy: run './dev package'"):
+        package.build_package(tmp_path)
+    assert not list(tmp_path.iterdir())  # nothing half-built
+
+
 def test_builder_rejects_an_invalid_manifest(tmp_path):
     """The validator really runs: a manifest with a tag outside Blender's list is refused."""
     fake_pkg = tmp_path / "repo" / "ropemocap_addon"

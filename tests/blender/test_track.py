@@ -253,15 +253,30 @@ def test_sample_session_end_to_end_against_ground_truth(clean_scene):
     for ob in bpy.context.view_layer.objects:
         ob.select_set(ob.get("ropemocap_fragment") in wanted)
     assert bpy.ops.ropemocap.set_rope_markers() == {"FINISHED"}
-    # the order drawn along the rope is the truth's rope order (marker 0 = the higher end)
-    assert [m.name for m in clean_scene.ropemocap.rope_markers] == list(truth.rope_names_at_idle)
+    # the order drawn along the rope is the truth's rope order; which end is first is decided by
+    # height, and a jump rope's two held ends can be level within a millimetre: either direction
+    stored = [m.name for m in clean_scene.ropemocap.rope_markers]
+    assert stored in (list(truth.rope_names_at_idle), list(truth.rope_names_at_idle)[::-1])
     clean_scene.ropemocap.rope_radius = 0.0
     from ropemocap_addon.core.tracker import track
 
     job = track_ops.prepare(bpy.context)
     direct = track(job.session, job.selection, job.init_frame_number, job.params)
     assert job.init_frame_number == truth.idle_frame
+    # ... and the tracker's traces run along the same chain (it picks the first end from the init
+    # window's average height, so on level ends it may start from the other one)
+    k0 = job.session.frame_index(truth.idle_frame)
+    lo, hi = job.session.offsets[k0], job.session.offsets[k0 + 1]
+    here = {job.session.fragment_names[i]: job.session.points[lo + n] for n, i in
+            enumerate(job.session.fragment_ids[lo:hi])}
+    chain_mm = np.array([here[n] for n in stored])
+    gap = min(np.abs(direct.rope[k0] - chain_mm).max(), np.abs(direct.rope[k0] - chain_mm[::-1]).max())
+    assert gap < 5.0  # mm
     assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
+    # after tracking, the list is in the tracker's trace order: trace j starts on marker j
+    listed = [m.name for m in clean_scene.ropemocap.rope_markers]
+    assert listed in (stored, stored[::-1])
+    assert direct.rope[k0] == pytest.approx(np.array([here[n] for n in listed]), abs=5.0)
     curve, traces = rope_curve(take), rope_traces(take)
     assert len(traces) == direct.n_traces == len(truth.rope_names_at_idle)
     expected = mm_y_up_to_blender(direct.rope)  # the file is in mm, Y up (sample_sessions/README.md)

@@ -93,6 +93,10 @@ def test_panels_draw_only_real_properties_and_operators(clean_scene, with_result
         if issubclass(cls, bpy.types.Panel):
             fake = type("P", (), {"layout": Recorder(log)})()
             cls.draw(fake, Ctx)
+    if with_results:
+        panel.ROPEMOCAP_UL_traces.draw_item(None, Ctx, Recorder(log), props, props.results[0], 0, props, "", 0)
+        panel.ROPEMOCAP_UL_markers.draw_item(None, Ctx, Recorder(log), props, props.rope_markers[0], 0, props,
+                                             "", 0)
     assert log["operators"], "the panels show no buttons"
     for idname in log["operators"]:
         module, name = idname.split(".")

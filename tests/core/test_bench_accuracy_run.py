@@ -16,18 +16,31 @@ needs_sample = pytest.mark.skipif(not (SAMPLE.exists() and accuracy.truth_path(S
                                   reason="sample session vicon_hybrid not generated")
 
 OFFSET_MM = np.array([0.0, 7.0, 0.0])
+_ORIGINAL = {}
+
+
+def _original_index():
+    """(frame index, float32 xyz bytes) -> point index in the untouched sample session."""
+    if not _ORIGINAL:
+        session, _ = accuracy.load_sample(SAMPLE)
+        for i, (f, p) in enumerate(zip(session.point_frame_index, session.points, strict=True)):
+            _ORIGINAL[(int(f), p.tobytes())] = i
+    return _ORIGINAL
 
 
 def _offset_tracker(session, truth, kwargs):
-    """A tracker that labels every rope point right (the nearest true marker within 5 mm) and reports
-    the true positions 7 mm off, observed or not; traces in reverse rope order, like the real one may."""
+    """A tracker that puts every rope point on its marker's trace (found through the truth of the
+    untouched sample: each point is looked up by frame and exact coordinates) and reports the true
+    positions 7 mm off, observed or not; traces in reverse rope order, as a real tracker may."""
     n_rope = truth.rope.shape[1]
     frame_of = session.point_frame_index
-    d = np.linalg.norm(session.points[:, None, :] - truth.rope[frame_of], axis=2)  # (N, R)
-    nearest = d.argmin(axis=1)
-    is_rope = d.min(axis=1) < 5.0
+    original = _original_index()
+    idx_in_sample = np.array([original[(int(f), p.tobytes())] for f, p in zip(frame_of, session.points,
+                                                                                strict=True)])
+    kind, marker = truth.point_kind[idx_in_sample], truth.point_marker[idx_in_sample]
+    is_rope = kind == 0
     trace_of_marker = np.arange(n_rope)[::-1]
-    point_trace = np.where(is_rope, trace_of_marker[nearest], -1).astype(np.int32)
+    point_trace = np.where(is_rope, trace_of_marker[np.where(is_rope, marker, 0)], -1).astype(np.int32)
     pidx = np.full((session.n_frames, n_rope), -1, np.int64)
     idx = np.flatnonzero(is_rope)
     pidx[frame_of[idx], point_trace[idx]] = idx
@@ -66,7 +79,7 @@ def test_a_tracker_7_mm_off_scores_7_mm_on_every_gap(monkeypatch):
 @pytest.mark.slow
 def test_quick_benchmark_runs_end_to_end_and_writes_the_table_and_plot(tmp_path, capsys):
     out = tmp_path / "acc"
-    assert cli.main(["bench", "accuracy", str(SAMPLE), "--quick", "--out", str(out)]) == 0
+    assert cli.main(["bench", "accuracy", str(SAMPLE), "--quick", "--csv", "--out", str(out)]) == 0
     text = (out / "accuracy.md").read_text()
     for method in accuracy.METHODS:
         assert f"| {method} |" in text

@@ -172,7 +172,12 @@ class Heartbeat:
 
 
 def lasso(polys, screenshot=None):
-    """Yield steps that draw one real lasso per polygon (window pixels); the screenshot shows the last."""
+    """Yield steps that draw one real lasso per polygon (window pixels), largest last.
+
+    The screenshot is taken during the last (largest) one, before the button is released,
+    so it shows the lasso being drawn and the earlier lassos' selection.
+    """
+    polys = sorted(polys, key=lasso_geometry.area)
     beat = Heartbeat(Path(ARGS.work))
     beat.start()
     acks = []
@@ -378,8 +383,9 @@ def scenario_addon():
     rope_names = set(truth["rope_fragments"])
     rope = [ob for ob in visible if ob.get("ropemocap_fragment", ob.name) in rope_names]
     body = [ob for ob in visible if ob not in rope]
-    check("rope fragments visible at the idle frame", len(rope) >= 3,
-          f"frame {idle}: {len(rope)} rope, {len(body)} other empties of {len(markers)}")
+    check("every rope fragment of the truth is a visible empty at the idle frame",
+          len(rope) == len(rope_names) >= 3,
+          f"frame {idle}: {len(rope)} of {len(rope_names)} rope, {len(body)} other visible empties of {len(markers)}")
 
     # 3. a view where the rope is apart from the body; deselect with a real Alt+A over the view
     view, method, polys, clearance = choose_lasso([o.matrix_world.translation.copy() for o in rope],
@@ -409,6 +415,7 @@ def scenario_addon():
     redraw_all()
     yield 1.0
     yield Request("screenshot", name="addon_03_panel_markers_set")
+    scene.ropemocap.rope_radius = 0.012  # the panel's Rope Radius: thick enough to see in the screenshots
     t0 = time.monotonic()
     with view3d_override():
         ret = bpy.ops.ropemocap.track_rope("INVOKE_DEFAULT")
@@ -433,6 +440,12 @@ def scenario_addon():
     a, b = curve_points(curves[0], idle), curve_points(curves[0], moving)
     shift = max((p - q).length for p, q in zip(a, b, strict=True)) if a and len(a) == len(b) else 0.0
     check("rope curve moves between frames", shift > 0.05, f"frames {idle}->{moving}: max point shift {shift:.3f} m")
+    scene.frame_set(idle)
+    at_idle = [ob.matrix_world.translation.copy() for ob in traces]
+    scene.frame_set(moving)
+    moved = sum((ob.matrix_world.translation - p).length > 0.05 for ob, p in zip(traces, at_idle, strict=True))
+    check("rope trace empties move between frames", moved >= len(traces) // 2,
+          f"{moved} of {len(traces)} moved more than 5 cm from frame {idle} to {moving}")
 
     # the curve runs along the rope: its consecutive points (= its hooked trace empties, in hook
     # order) are no farther apart than neighbouring rope markers are in the truth's rope order
@@ -455,13 +468,13 @@ def scenario_addon():
     best_frame, best_spread = moving, -1.0
     for frame in range(idle + 20, scene.frame_end + 1, 8):
         scene.frame_set(frame)
-        set_ortho_view("OBLIQUE", [o.matrix_world.translation.copy() for o in markers], fill=0.7)
+        set_ortho_view("OBLIQUE", [o.matrix_world.translation.copy() for o in markers], fill=0.85)
         xy = project([o.matrix_world.translation.copy() for o in traces])
         spread = (max(x for x, _ in xy) - min(x for x, _ in xy)) * (max(y for _, y in xy) - min(y for _, y in xy))
         if spread > best_spread:
             best_frame, best_spread = frame, spread
     scene.frame_set(best_frame)
-    set_ortho_view("OBLIQUE", [o.matrix_world.translation.copy() for o in markers], fill=0.7)
+    set_ortho_view("OBLIQUE", [o.matrix_world.translation.copy() for o in markers], fill=0.85)
     redraw_all()
     yield 1.0
     yield Request("screenshot", name="addon_04_tracked_rope")

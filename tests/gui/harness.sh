@@ -24,6 +24,11 @@ set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 REPO=$(cd "$HERE/../.." && pwd)
 ROOT=${ROPEMOCAP_GUI_ROOT:-$HOME/.cache/ropemocap/trixie-root}
+ROOT=${ROOT%/}
+case "$ROOT" in
+  /*/*/*) ;;  # at least three levels deep: the root is deleted and re-made when half-made
+  *) echo "gui-harness: ROPEMOCAP_GUI_ROOT must be an absolute path at least 3 levels deep (got '$ROOT')" >&2; exit 2 ;;
+esac
 OUT=${ROPEMOCAP_GUI_OUT:-$REPO/tests/gui/out}
 MIRROR=${ROPEMOCAP_MIRROR:-http://deb.debian.org/debian}
 # python3-numpy: Debian's blender runs on the system Python 3.13 and, unlike blender.org's
@@ -138,15 +143,22 @@ ensure_root() {
     return 0
   fi
   ensure_debootstrap
-  if ! curl -fsS -m 20 -o /dev/null "$MIRROR/dists/trixie/Release" 2>/dev/null \
-     && ! wget -q -T 20 -O /dev/null "$MIRROR/dists/trixie/Release" 2>/dev/null; then
-    skip "cannot reach the Debian mirror $MIRROR (no network?), so the trixie root cannot be made"
-  fi
+  local release="$MIRROR/dists/trixie/Release" reachable=unknown
+  if command -v curl >/dev/null 2>&1; then
+    curl -fsS -m 20 -o /dev/null "$release" 2>/dev/null && reachable=yes || reachable=no
+  elif command -v wget >/dev/null 2>&1; then
+    wget -q -T 20 -O /dev/null "$release" 2>/dev/null && reachable=yes || reachable=no
+  fi  # neither tool: let debootstrap find out
+  [ "$reachable" != no ] || skip "cannot reach the Debian mirror $MIRROR (no network?), so the trixie root cannot be made"
   local t0=$SECONDS
   unmount_stale
   if findmnt -rn -o TARGET | awk -v r="$ROOT/" 'index($0, r) == 1' | grep -q .; then
     # never rm -rf through a bind mount of /dev or of the repo
     echo "gui-harness: something is still mounted below $ROOT; unmount it by hand" >&2; exit 1
+  fi
+  if [ -d "$ROOT" ] && [ -n "$(ls -A "$ROOT")" ] && [ ! -e "$ROOT/etc/debian_version" ] && [ ! -d "$ROOT/debootstrap" ]; then
+    # a half-made root of ours has one of those; anything else is not ours to delete
+    echo "gui-harness: $ROOT exists and is not a Debian root made here; remove it or set ROPEMOCAP_GUI_ROOT" >&2; exit 1
   fi
   rm -rf "$ROOT"
   mkdir -p "$ROOT"

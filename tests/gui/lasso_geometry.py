@@ -58,6 +58,11 @@ def inside(poly: list[Point], p: Point) -> bool:
     return hit
 
 
+def area(poly: list[Point]) -> float:
+    """Unsigned area (shoelace), px²."""
+    return abs(sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(poly, poly[1:] + poly[:1], strict=True))) / 2
+
+
 def segment_distance(p: Point, a: Point, b: Point) -> float:
     dx, dy = b[0] - a[0], b[1] - a[1]
     t = max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy or 1.0)))

@@ -7,21 +7,29 @@ never passed.
 
 What happens (tests/gui/harness.sh -> driver.py in the root -> blender_scenario.py in Blender):
 the extension zip built by `python -m ropemocap_addon package` is installed with
-`blender --command extension install-file -e`; Blender starts with a window; xdotool clicks the
-splash away; the scenario imports the sample session, goes to the idle frame and picks the
-orthographic axis view in which the rope's empties are farthest from the body's; it writes
-the lasso polygon (the empties' projected positions from `location_3d_to_region_2d`, made
-window pixels with the region's offsets, hull buffered by 14 px) and xdotool draws it with a
-real ctrl + right-drag. The selection that lasso made is read back inside Blender. The panel's
-buttons are then *invoked from a timer* after the real lasso (their operators, with a context
-override onto the 3D view), not clicked: Blender's Python API does not expose where a button
-is drawn, so clicking them would mean guessing pixels. The sidebar tab is opened with a real
-click and checked through `region.active_panel_category`.
+`blender --command extension install-file -e` (no --factory-startup: it ignores user extensions);
+Blender starts with a window; xdotool clicks the splash away; the scenario imports
+sample_sessions/jump_rope.csv (its .truth.npz names the rope's fragments at the idle frame),
+opens the sidebar's Rope Mocap tab with real ctrl + wheel events on the tab strip, goes to the
+idle frame, deselects with a real Alt+A, and picks the orthographic axis view and lasso
+polygons in which the rope's empties are enclosed and the body's are not: the empties'
+projected positions (`location_3d_to_region_2d`, made window pixels with the region's
+offsets), enclosed by one buffered hull where that suffices, else by concave pieces
+(lasso_geometry.py). xdotool draws each polygon with a real ctrl + right-drag, one vertex
+per pass of Blender's event loop. The selection those lassos made is read back inside Blender.
 
-Checks (all made inside Blender and written to result.json): the lasso selected exactly the
-rope's fragments visible at that frame; the result collections and the rope curve exist and
-the curve moves between frames; no Python error in Blender's log. Screenshots land in
-tests/gui/out/ (gitignored).
+The panel's buttons (Set Rope Markers from Selection, Track Rope) are then *invoked from a
+timer* after the real lasso, with a context override onto the 3D view (Track Rope with
+INVOKE_DEFAULT, so it runs modal with its worker thread as from the button), not clicked:
+Blender's Python API does not say where a button is drawn, so clicking one would mean
+guessing pixels.
+
+Checks (made inside Blender, written to result.json, gathered by the driver into verdict.json):
+the lasso selected exactly the rope's fragments visible at the idle frame; the markers were
+stored; tracking finished; the result collections, trace empties and one rope curve exist; the
+curve and the traces move between frames; the curve runs along the rope (no segment longer than
+1.5x the true neighbour spacing); no Python error in Blender's log. Screenshots land in
+tests/gui/out/<scenario>/ (gitignored); ROPEMOCAP_GUI_DOCS=1 copies three to docs/.
 """
 
 from __future__ import annotations
@@ -73,3 +81,4 @@ def test_animator_path_through_the_addon():
     names = {c["name"] for c in verdict["checks"] if c["ok"]}
     assert "real lasso selects exactly the rope's fragments at the idle frame" in names
     assert "rope curve moves between frames" in names
+    assert "rope curve runs along the rope at the idle frame" in names

@@ -69,3 +69,7 @@ def test_points_too_close_to_split_give_no_capsules():
 def test_simplify_keeps_corners_and_drops_collinear_points():
     square = [(0, 0), (5, 0), (10, 0), (10, 5), (10, 10), (5, 10), (0, 10), (0, 5)]
     assert sorted(lg.simplify(square, 0.5)) == [(0, 0), (0, 10), (10, 0), (10, 10)]
+
+
+def test_area_of_a_rectangle():
+    assert lg.area([(0, 0), (4, 0), (4, 3), (0, 3)]) == 12

@@ -22,8 +22,8 @@ The thesis's Fig. 4.4 protocol, with the baselines commercial tools offer:
 
 Writes DIR/accuracy.md (tables, targets), DIR/accuracy.png (error against gap
 length, one line per method, pooled over sessions), DIR/accuracy_sessions.png
-(the same per session) and DIR/accuracy_gaps.csv (every marker-gap), and prints
-the tables. It never asserts a time.
+(the same per session), with --csv also DIR/accuracy_gaps.csv (every
+marker-gap), and prints the tables. It never asserts a time.
 """
 
 from __future__ import annotations
@@ -290,6 +290,8 @@ def add_arguments(parser):
     parser.add_argument("--gaps-per-case", type=int, default=None, metavar="G",
                         help="gaps per session for every (markers held, gap length) (default 6; --quick 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the gap placement (default 0)")
+    parser.add_argument("--csv", action="store_true",
+                        help="also write DIR/accuracy_gaps.csv: every marker-gap and method with its error")
 
 
 def run(args) -> int:
@@ -319,11 +321,13 @@ def run(args) -> int:
         f" --seed {args.seed}" if args.seed else "") + "".join(f" {p}" for p in (args.sessions or []))
     text = report.markdown(results, METHODS, lengths, markers_held, OURS, command, per_case)
     (out / "accuracy.md").write_text(text)
-    report.write_gap_csv(results, out / "accuracy_gaps.csv")
+    written = [out / "accuracy.md", out / "accuracy.png", out / "accuracy_sessions.png"]
+    if args.csv:
+        report.write_gap_csv(results, out / "accuracy_gaps.csv")
+        written.append(out / "accuracy_gaps.csv")
     report.plot(results, out / "accuracy.png", METHODS, lengths, markers_held, per_session=False)
     report.plot(results, out / "accuracy_sessions.png", METHODS, lengths, markers_held, per_session=True)
     print()
     print(text)
-    print(f"wrote {out / 'accuracy.md'}, {out / 'accuracy.png'}, {out / 'accuracy_sessions.png'}, "
-          f"{out / 'accuracy_gaps.csv'} ({seconds:.0f} s)")
+    print(f"wrote {', '.join(map(str, written))} ({seconds:.0f} s of benchmark)")
     return 0

@@ -63,6 +63,9 @@ class LabellingScores:
     rope_samples: int
     rope_claimed: int
     frames: int
+    #: (T,) the true marker each trace was matched to (-1 none): traces out of rope order mean the
+    #: init phase ordered (or later swapped) them wrongly
+    trace_marker: tuple = ()
 
 
 def swap_runs(ids: np.ndarray, frames: np.ndarray, own: int, min_frames: int = SWAP_MIN_FRAMES) -> int:
@@ -139,4 +142,5 @@ def labelling_scores(rope: np.ndarray, rope_status: np.ndarray, rope_point_index
         rope_samples=n_rope_samples,
         rope_claimed=n_claimed,
         frames=int(len(frames)),
+        trace_marker=tuple(int(m) for m in trace_marker),
     )

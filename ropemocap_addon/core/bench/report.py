@@ -42,7 +42,7 @@ def cell(summary: dict) -> str:
         return "–"
     text = f"{_fmt(summary['mean_mm'])} / {_fmt(summary['p95_mm'])}"
     if summary["lost_pct"] > 0:
-        text += f" ({summary['lost_pct']:.0f} % lost)"
+        text += f" ({summary['lost_pct']:.0f} % lost)" if summary["lost_pct"] >= 1 else " (<1 % lost)"
     return text
 
 
@@ -59,16 +59,23 @@ def method_table(results, methods, lengths, n_markers, session=None) -> list[str
 
 def labelling_table(results) -> list[str]:
     lines = ["| session | tracker | observed rope samples on the right trace | ... on no trace | false rope | "
-             "frames with every marker within 5 cm | identity swaps > 5 frames | unmatched markers |",
-             "|---|---|---|---|---|---|---|---|"]
+             "frames with every marker within 5 cm | identity swaps > 5 frames | unmatched markers | "
+             "true marker of trace 0, 1, ... |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for res in results:
         for m, s in res.labelling.items():
             if s is None:
-                lines.append(f"| {res.name} | {m} | failed | | | | | |")
+                lines.append(f"| {res.name} | {m} | failed | | | | | | |")
                 continue
+            order = list(s.trace_marker)
+            n = len(order)
+            if order == list(range(n)) or order == list(range(n))[::-1]:
+                order_text = "rope order" + (" (reversed)" if n > 1 and order[0] > order[-1] else "")
+            else:
+                order_text = " ".join("–" if m < 0 else str(m) for m in order)
             lines.append(f"| {res.name} | {m} | {s.right_trace_pct:.2f} % | {s.unclaimed_pct:.2f} % | "
                          f"{s.false_rope_pct:.3f} % | "
-                         f"{s.all_within_pct:.1f} % | {s.swaps} | {s.unmatched_markers} |")
+                         f"{s.all_within_pct:.1f} % | {s.swaps} | {s.unmatched_markers} | {order_text} |")
     return lines
 
 
@@ -80,8 +87,8 @@ def diagnosis_table(results, trackers) -> list[str]:
     """Per session and tracker: how often the trace was already wrong next to the gap (labelling, not
     gap repair), and the error over the marker-gaps where it was right on both sides."""
     lines = ["| session | tracker | marker-gaps | trace > 5 cm off just before the gap | ... just after | "
-             "mean / p95 error, all | mean / p95 error, right on both sides |",
-             "|---|---|---|---|---|---|---|"]
+             "mean / p95 error, all | mean / p95 error, right on both sides | pattern fill on those same gaps |",
+             "|---|---|---|---|---|---|---|---|"]
     for res in results:
         for m in trackers:
             recs = [r for r in res.records if r.method == m]
@@ -92,9 +99,12 @@ def diagnosis_table(results, trackers) -> list[str]:
             clean = [r for r in recs if r.edge_mm is not None and r.edge_mm[0] <= EDGE_OFF_MM
                      and r.edge_mm[1] <= EDGE_OFF_MM]
             n = len(recs)
+            keys = {(r.start_frame, r.marker, r.n_markers, r.length) for r in clean}
+            donor = [r for r in res.records if r.method == "pattern"
+                     and (r.start_frame, r.marker, r.n_markers, r.length) in keys]
             lines.append(f"| {res.name} | {m} | {len(recs)} | {100.0 * off_before / n:.0f} % | "
                          f"{100.0 * off_after / n:.0f} % | {cell(_summary(recs))} | "
-                         f"{cell(_summary(clean))} (×{len(clean)}) |")
+                         f"{cell(_summary(clean))} (×{len(clean)}) | {cell(_summary(donor))} |")
     return lines
 
 
@@ -229,17 +239,19 @@ def markdown(results, methods, lengths, markers_held, ours, command, per_case) -
 
 
 def write_gap_csv(results, path) -> None:
-    """One row per marker-gap and method: where it was, and its mean / max error (mm)."""
+    """One row per marker-gap and method: where it was, its mean / max error (mm), and for the trackers
+    the error at the frames just before and after the gap (mm)."""
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["session", "method", "markers_held", "gap_frames", "marker", "start_frame", "mean_mm", "max_mm",
-                    "lost"])
+                    "lost", "before_mm", "after_mm"])
         for res in results:
             for r in res.records:
                 e = r.errors_mm
                 ok = e is not None and np.all(np.isfinite(e))
+                edge = [f"{x:.3f}" for x in r.edge_mm] if r.edge_mm is not None else ["", ""]
                 w.writerow([r.session, r.method, r.n_markers, r.length, r.marker, r.start_frame,
-                            f"{e.mean():.3f}" if ok else "", f"{e.max():.3f}" if ok else "", int(r.lost)])
+                            f"{e.mean():.3f}" if ok else "", f"{e.max():.3f}" if ok else "", int(r.lost), *edge])
 
 
 def plot(results, path, methods, lengths, markers_held, per_session: bool = False) -> None:
@@ -278,8 +290,10 @@ def plot(results, path, methods, lengths, markers_held, per_session: bool = Fals
             ax.grid(True, which="both", alpha=0.3)
             if row == n_rows - 1:
                 ax.set_xlabel("gap length (frames)")
-    axes[0, 0].legend(fontsize=8, loc="upper left")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(methods), fontsize=9, frameon=False)
     fig.suptitle("Gap repair error as the gap size varies (thesis Fig. 4.4 protocol, with baselines)", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    legend_h = 0.45 / fig.get_figheight()  # inches -> figure fraction, so the legend never covers a panel
+    fig.tight_layout(rect=(0, legend_h, 1, 1 - 0.5 / fig.get_figheight()))
+    fig.savefig(path, dpi=80 if per_session else 110)  # the per-session grid is tall: keep the file small
     plt.close(fig)

@@ -176,11 +176,12 @@ def simulate(params: RopeParams, fps: float, pins: dict, initial: np.ndarray, se
              settle_drag_per_s: float = 4.0, colliders=None) -> RopeRun:
     """Simulate the rope over F frames.
 
-    `pins` maps an end (0 = particle 0, -1 = last particle) to an (F, 3) path
-    in metres: where that end is held at each frame (Catmull-Rom between
-    frames). `initial` (P, 3) is the starting shape; the rope first settles for
-    `settle_s` seconds with both pins at their frame-0 positions and extra drag,
-    then for another half second with normal drag, so frame 0 starts at rest.
+    `pins` maps a particle (0 = first, -1 = last; 1 or -2 as well to clamp the
+    rope's direction where it leaves a fist) to an (F, 3) path in metres: where
+    it is held at each frame (Catmull-Rom between frames). `initial` (P, 3) is
+    the starting shape; the rope first settles for `settle_s` seconds with the
+    pins at their frame-0 positions and extra drag, then for another half
+    second with normal drag, so frame 0 starts at rest.
     `colliders`: optional (centres (F, S, 3), radii (S,)) solid spheres the rope
     cannot enter (the torso and head: a rope slides over a body, not through it);
     centres move linearly between frames.
@@ -188,7 +189,8 @@ def simulate(params: RopeParams, fps: float, pins: dict, initial: np.ndarray, se
     n_frames = len(next(iter(pins.values()))) if pins else 0
     if n_frames == 0:
         raise ValueError("simulate needs at least one pinned end with a path of one or more frames")
-    paths = {(0 if end == 0 else params.n_particles - 1): np.asarray(path, np.float64) for end, path in pins.items()}
+    # a key k >= 0 is particle k, a negative key counts from the far end (-1 the last particle)
+    paths = {(k if k >= 0 else params.n_particles + k): np.asarray(path, np.float64) for k, path in pins.items()}
     solver = _Solver(params, initial, paths)
     if colliders is not None:
         solver.set_colliders(*colliders)
@@ -199,16 +201,24 @@ def simulate(params: RopeParams, fps: float, pins: dict, initial: np.ndarray, se
     n_settle = int(round(settle_s * fps))
     for drag, frames in ((settle_drag_per_s, n_settle), (params.drag_per_s, int(round(0.5 * fps)))):
         solver.drag = drag
+        held = {i: np.repeat(p, params.min_substeps, axis=0) for i, p in still.items()}
         for _ in range(frames):
-            solver.step_frame(still, 0.0, dt_frame, params.min_substeps)
+            solver.step_frame(held, 0, dt_frame, params.min_substeps, moving=False)
 
     out = np.empty((n_frames, params.n_particles, 3))
     used = np.zeros(n_frames, dtype=np.int32)
     out[0] = solver.x
     solver.drag = params.drag_per_s
     substeps = _substeps_per_frame(params, paths, n_frames)
+    substeps[0] = 0
+    # every substep's pin target at once: substep s of frame f sits at fractional frame f - 1 + s / S_f
+    first = np.concatenate([[0], np.cumsum(substeps)])
+    frame_of = np.repeat(np.arange(n_frames), substeps)
+    u = frame_of - 1 + (np.arange(first[-1]) - first[frame_of] + 1) / substeps[frame_of]
+    targets = {i: catmull_rom(path, u) for i, path in paths.items()}
     for f in range(1, n_frames):
-        solver.step_frame(paths, f - 1, dt_frame, int(substeps[f]))
+        a, b = first[f], first[f + 1]
+        solver.step_frame({i: t[a:b] for i, t in targets.items()}, f - 1, dt_frame, int(substeps[f]))
         out[f] = solver.x
         used[f] = substeps[f]
     return RopeRun(particles=out, substeps=used, params=params)
@@ -255,22 +265,21 @@ class _Solver:
         self.col_radii = np.asarray(radii, dtype=np.float64) + self.params.radius_m
         self.free = self.w > 0
 
-    def step_frame(self, paths, frame_from, dt_frame, substeps):
+    def step_frame(self, targets, frame_from, dt_frame, substeps, moving=True):
+        """Advance one frame: `targets` maps a held particle to its (substeps, 3) positions."""
         h = dt_frame / substeps
-        targets = {}
-        moving = any(len(path) > 1 for path in paths.values())
-        for i, path in paths.items():
-            if len(path) == 1:
-                targets[i] = np.repeat(path[:1], substeps, axis=0)
-            else:
-                u = frame_from + np.arange(1, substeps + 1) / substeps
-                targets[i] = catmull_rom(path, u)
         spheres = None
         if self.col_centres is not None:
             k = int(frame_from)
             c0 = self.col_centres[k]
             c1 = self.col_centres[min(k + 1, len(self.col_centres) - 1)] if moving else c0
-            spheres = (c0, c1 - c0)
+            # skip the frame's collision tests when no particle can reach a sphere within it
+            d = self.x[:, None, :] - c0[None]
+            gap = (np.sqrt(np.einsum("psk,psk->ps", d, d)) - self.col_radii).min()
+            travel = (np.sqrt(np.einsum("pk,pk->p", self.v, self.v)).max() * dt_frame * 2
+                      + np.abs(c1 - c0).max() * 2 + 0.02)
+            if gap < travel:
+                spheres = (c0, c1 - c0)
         for s in range(substeps):
             self._substep(h, {i: t[s] for i, t in targets.items()})
             if spheres is not None:

@@ -42,6 +42,11 @@ from .state import RopeArrays
 
 #: frames handled at once while some trace is free (bounds the candidate arrays)
 BLOCK_FRAMES = 128
+COMPRESSION_WEIGHT = 0.25
+FOLD_WEIGHT = 0.25
+END_TAUT = False
+USE_END_SWAP = True
+ADJACENT_ONLY = False
 #: search radius growth per gap frame for a rope end predicted from its local frame (γ's growth otherwise)
 END_LOCAL_GROWTH = 0.1
 #: a new fragment beside a rope end is compared with the ridden one over this long
@@ -100,12 +105,21 @@ class DefaultPass:
         self.banned[j].add(t)
         self.cur[j] = -1
 
-    def _suspect(self, j: int, step: int) -> int:
-        """Of the consecutive traces j, j+1 breaking the rest spacing, the one to let go:
-        the one whose claim is more recent (in the pass direction); ties -> the one farther from
-        the init frame's trace list order (j+1)."""
-        cj, cn = self.claim_k[j] * step, self.claim_k[j + 1] * step
-        return j if cj > cn else j + 1
+    def _suspect(self, j: int, i: int, step: int) -> int:
+        """Of the riding traces j < i (next to each other among the riding ones) breaking the rest
+        spacing, the one to let go: the one whose claim is more recent (in the pass direction);
+        ties -> i."""
+        cj, ci = self.claim_k[j] * step, self.claim_k[i] * step
+        return j if cj > ci else i
+
+    def _pair_limits(self, riding: np.ndarray) -> np.ndarray:
+        """(len(riding)-1,) largest allowed distance between consecutive riding traces: the rope
+        between them (arc of rest spacings) stretched by `stretch`, plus the tolerance."""
+        arc = self.arc[riding[1:]] - self.arc[riding[:-1]]
+        lim = arc * (1.0 + self.res.stretch) + self.tol
+        if ADJACENT_ONLY:
+            lim = np.where(np.diff(riding) == 1, lim, np.inf)
+        return lim
 
     # --- a pass ----------------------------------------------------------------------
 
@@ -119,6 +133,7 @@ class DefaultPass:
         self.end = np.zeros(r, dtype=np.int64)
         self.banned = [set() for _ in range(r)]
         self.k0 = k0
+        self.event_cache = None
         self.swap_checked = set()
         self.last_obs = np.full(r, k0, dtype=np.int64)
         init_t = self.tl.point_tracklet[self.init_points]
@@ -172,10 +187,9 @@ class DefaultPass:
         pts = np.take(self.points, pidx, axis=0)  # (n, Rr, 3) float32
         n_ok = n
         viol_row = -1
-        adj = np.flatnonzero(np.diff(riding) == 1)
-        if len(adj):
-            seg = pts[:, adj + 1] - pts[:, adj]
-            bad = np.einsum("frc,frc->fr", seg, seg) > (self.max_sep[riding[adj]] ** 2)[None, :]
+        if len(riding) > 1:
+            seg = pts[:, 1:] - pts[:, :-1]
+            bad = np.einsum("frc,frc->fr", seg, seg) > (self._pair_limits(riding) ** 2)[None, :]
             if bad.any():
                 viol_row = int(np.argmax(bad.any(axis=1)))
                 n_ok = viol_row
@@ -192,11 +206,17 @@ class DefaultPass:
             cidx = c0 + np.flatnonzero(self.a.point_trace[c0:c1] < 0)
             if len(cidx):
                 crow = (np.searchsorted(self.offsets, cidx, side="right") - 1 - k) * step
-                ok, _ = self._gate(free, geom, cidx, crow)
+                ok, cost = self._gate(free, geom, cidx, crow)
                 passing = ok.any(axis=0)
                 if passing.any():
                     n_ok = int(crow[passing].min())
                     hit = True
+                    # _frame at that frame needs exactly this gating again, unless a riding trace is released
+                    sel = crow == n_ok
+                    row = slice(n_ok, n_ok + 1)
+                    self.event_cache = (k + step * n_ok, free, cidx[sel], ok[:, sel], cost[:, sel],
+                                        {key: (v[row] if key in ("pred", "radius", "pl", "pr") else v)
+                                         for key, v in geom.items()})
         if n_ok:
             self._fill(k, step, n_ok, riding, pidx, pts, free, geom if len(free) else None)
         if hit:
@@ -210,7 +230,7 @@ class DefaultPass:
         if viol_row >= 0:
             kb = k + step * viol_row
             for i in np.flatnonzero(bad[viol_row]).tolist():
-                s = self._suspect(int(riding[adj[i]]), step)
+                s = self._suspect(int(riding[i]), int(riding[i + 1]), step)
                 if self.cur[s] >= 0:
                     self.release(s, kb, step)
             return kb, False
@@ -231,7 +251,7 @@ class DefaultPass:
         over half the spacing tolerance and the new one's is below half of it, the end trace
         switches to it (and never takes the old one back).
         """
-        if n_ok <= 0 or len(riding) < 2:
+        if n_ok <= 0 or len(riding) < 2 or not USE_END_SWAP:
             return None
         tl = self.tl
         best = None
@@ -250,6 +270,13 @@ class DefaultPass:
             if self.cur[j] < 0 or self.cur[nb] < 0 or self.claim_k[j] == self.k0:
                 continue
             col = int(np.searchsorted(riding, j))
+            col_nb = int(np.searchsorted(riding, nb))
+            # cheap first: while the ridden end keeps its rest spacing, it is the rope end
+            w = min(n_ok, self.swap_window)
+            seg = np.take(self.points, pidx[:w, col], axis=0) - np.take(self.points, pidx[:w, col_nb], axis=0)
+            err_block = np.abs(np.sqrt(np.einsum("ij,ij->i", seg, seg)) - self.rest[min(j, nb)]).mean()
+            if err_block <= 0.5 * self.tol:
+                continue
             # candidates: fragments starting in the block, and the unclaimed points at its first frame
             o0, o1 = int(self.offsets[k]), int(self.offsets[k + 1])
             here0 = o0 + np.flatnonzero(self.a.point_trace[o0:o1] < 0)
@@ -323,13 +350,12 @@ class DefaultPass:
             t = self.cur[riding]
             pidx = tl.order[tl.start[t] + (k - tl.first[t])]
             pts = np.take(self.points, pidx, axis=0)
-            adj = np.flatnonzero(np.diff(riding) == 1)
-            if len(adj):
-                dd = pts[adj + 1] - pts[adj]
-                bad = np.einsum("ij,ij->i", dd, dd) > self.max_sep[riding[adj]] ** 2
+            if len(riding) > 1:
+                dd = pts[1:] - pts[:-1]
+                bad = np.einsum("ij,ij->i", dd, dd) > self._pair_limits(riding) ** 2
                 if bad.any():
-                    for i in adj[bad].tolist():
-                        s = self._suspect(int(riding[i]), step)
+                    for i in np.flatnonzero(bad).tolist():
+                        s = self._suspect(int(riding[i]), int(riding[i + 1]), step)
                         if self.cur[s] >= 0:
                             self.release(s, k, step)
                     keep = self.cur[riding] >= 0
@@ -339,14 +365,19 @@ class DefaultPass:
         else:
             pts = np.zeros((0, 3), np.float32)
         free = np.flatnonzero(self.cur < 0)
+        cache, self.event_cache = self.event_cache, None
         if len(free):
-            geom = self._predict_rows(np.array([k]), free, riding, pts[None])
-            o0, o1 = int(self.offsets[k]), int(self.offsets[k + 1])
-            cidx = o0 + np.flatnonzero(a.point_trace[o0:o1] < 0)
+            if cache is not None and cache[0] == k and np.array_equal(cache[1], free):
+                _, _, cidx, ok, cost, geom = cache  # the block that found this event gated it already
+            else:
+                geom = self._predict_rows(np.array([k]), free, riding, pts[None])
+                o0, o1 = int(self.offsets[k]), int(self.offsets[k + 1])
+                cidx = o0 + np.flatnonzero(a.point_trace[o0:o1] < 0)
+                ok = cost = None
+                if len(cidx):
+                    ok, cost = self._gate(free, geom, cidx, np.zeros(len(cidx), dtype=np.int64))
             got = np.full(len(free), -1, dtype=np.int64)
             if len(cidx):
-                crow = np.zeros(len(cidx), dtype=np.int64)
-                ok, cost = self._gate(free, geom, cidx, crow)
                 got = greedy_assign(np.where(ok, cost, np.inf))
             took = got >= 0
             if took.any():
@@ -422,7 +453,10 @@ class DefaultPass:
         slower END_LOCAL_GROWTH of the search radius for such traces.
         """
         a = self.a
-        for i, j in enumerate(free.tolist()):
+        at = np.searchsorted(riding, free)
+        one_sided = (at == 0) != (at == len(riding))
+        for i in np.flatnonzero(one_sided).tolist():
+            j = int(free[i])
             above = riding[riding > j]
             below = riding[riding < j]
             if len(below) == 0 and len(above) >= 3:
@@ -481,17 +515,24 @@ class DefaultPass:
         ok &= ~has_l[:, None] | (to_l <= (dl * (1.0 + stretch) + tol)[:, None])
         ok &= ~has_r[:, None] | (to_r <= (dr * (1.0 + stretch) + tol)[:, None])
         adj_l, adj_r = geom["adj_l"], geom["adj_r"]
-        err = np.where(adj_l[:, None], np.abs(to_l - dl[:, None]) / dl[:, None], 0.0)
-        err += np.where(adj_r[:, None], np.abs(to_r - dr[:, None]) / dr[:, None], 0.0)
+        # relative rest-spacing error to the adjacent observed neighbours: stretch counts fully, a shorter
+        # chord (the rope bends between two markers) only by COMPRESSION_WEIGHT
+        def spacing_err(to, d):
+            rel = to / d[:, None] - 1.0
+            return np.where(rel > 0, rel, -COMPRESSION_WEIGHT * rel)
+
+        err = np.where(adj_l[:, None], spacing_err(to_l, dl), 0.0)
+        err += np.where(adj_r[:, None], spacing_err(to_r, dr), 0.0)
         # further observed neighbours: prefer a rope that is not folded back on itself (keeps the order)
-        err += np.where((has_l & ~adj_l)[:, None], np.maximum(0.0, 1.0 - to_l / dl[:, None]), 0.0)
-        err += np.where((has_r & ~adj_r)[:, None], np.maximum(0.0, 1.0 - to_r / dr[:, None]), 0.0)
-        # at a rope end the segment to the neighbour stays near its rest length (not a hand marker)
-        end = ((free == 0) | (free == self.n_traces - 1)) & (adj_l | adj_r)
-        if end.any():
-            near = np.where(adj_l[:, None], np.abs(to_l - dl[:, None]), np.abs(to_r - dr[:, None]))
-            lim = np.where(adj_l, dl, dr) * stretch + tol
-            ok &= ~end[:, None] | (near <= lim[:, None])
+        err += FOLD_WEIGHT * np.where((has_l & ~adj_l)[:, None], np.maximum(0.0, 1.0 - to_l / dl[:, None]), 0.0)
+        err += FOLD_WEIGHT * np.where((has_r & ~adj_r)[:, None], np.maximum(0.0, 1.0 - to_r / dr[:, None]), 0.0)
+        if END_TAUT:
+            # at a rope end the segment to the neighbour stays near its rest length (not a hand marker)
+            end = ((free == 0) | (free == self.n_traces - 1)) & (adj_l | adj_r)
+            if end.any():
+                near = np.where(adj_l[:, None], np.abs(to_l - dl[:, None]), np.abs(to_r - dr[:, None]))
+                lim = np.where(adj_l, dl, dr) * stretch + tol
+                ok &= ~end[:, None] | (near <= lim[:, None])
         # a tracklet seen together with the trace's last point is another marker
         ct = self.tl.point_tracklet[cidx]
         lk = geom["lk"]

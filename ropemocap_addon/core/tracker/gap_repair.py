@@ -16,6 +16,9 @@ of j before k and b = the first one after:
    segment is longer than its rest spacing (observed samples do not move), as an
    inextensible rope would.
 
+A sample seen from one side only (a rope end, or the last markers all missing)
+is carried instead in the local frame of its three nearest observed markers
+(see default.py): the end of a rope turns with the rope around the handle.
 Steps 1-2 are repeated twice because a neighbour's position at a or b may itself
 be invented. Everything is vectorised over the invented samples.
 """
@@ -25,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from .api import OBSERVED
+from .geometry import chain_frames_masked
 from .state import RopeArrays
 
 
@@ -56,7 +60,6 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
     kk, jj, a, b = kk[seen], jj[seen], a[seen], b[seen]
     left, right = _nearest_observed_along_rope(obs)
     lf, rf = left[kk, jj].astype(np.int64), right[kk, jj].astype(np.int64)
-    del left, right
     arc = np.concatenate(([0.0], np.cumsum(rest_spacing)))
     has_l, has_r = lf >= 0, rf < r
     lc, rc = np.clip(lf, 0, r - 1), np.clip(rf, 0, r - 1)
@@ -67,15 +70,42 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
     has_a, has_b = a >= 0, b < n_frames
     ac, bc = np.clip(a, 0, n_frames - 1), np.clip(b, 0, n_frames - 1)
     w = np.where(has_a & has_b, (kk - a) / np.maximum(b - a, 1), np.where(has_a, 0.0, 1.0))[:, None]
+    # seen from one side only (a rope end, or the last markers all missing): local-frame carry
+    one_sided = has_l ^ has_r
+    chain = None
+    if one_sided.any() and r >= 4:
+        ch = np.empty((len(kk), 3), dtype=np.int64)
+        ch[:, 0] = np.where(has_r, rc, lc)
+        nxt_r, nxt_l = right[kk, np.clip(ch[:, 0], 0, r - 1)], left[kk, np.clip(ch[:, 0], 0, r - 1)]
+        ch[:, 1] = np.where(has_r, nxt_r, nxt_l)
+        c1 = np.clip(ch[:, 1], 0, r - 1)
+        ch[:, 2] = np.where(has_r, right[kk, c1], left[kk, c1])
+        chain_ok = one_sided & np.all((ch >= 0) & (ch < r), axis=1)
+        chain = np.clip(ch, 0, r - 1)
+    del left, right
     for _ in range(sweeps):
         here_l = pos[kk, lc].astype(np.float64)
         here_r = pos[kk, rc].astype(np.float64)
 
-        def carried(end, here_l=here_l, here_r=here_r):
+        def carried(end, end_ok, here_l=here_l, here_r=here_r):
             disp = wl * (here_l - pos[end, lc]) + wr * (here_r - pos[end, rc])
-            return pos[end, jj] + disp
+            est = pos[end, jj] + disp
+            if chain is not None:
+                use = chain_ok & end_ok & np.all(obs[end[:, None], chain], axis=1)
+                if use.any():
+                    e, c, jn = end[use], chain[use], jj[use]
+                    m_then, ok_then = chain_frames_masked(pos[e[:, None], c].astype(np.float64))
+                    now = pos[kk[use][:, None], c].astype(np.float64)
+                    m_now, ok_now = chain_frames_masked(now)
+                    rel = np.einsum("nij,nj->ni", m_then, pos[e, jn] - pos[e, c[:, 0]])
+                    local = now[:, 0] + np.einsum("nij,ni->nj", m_now, rel)
+                    good = ok_then & ok_now
+                    sub = est[use]
+                    sub[good] = local[good]
+                    est[use] = sub
+            return est
 
-        est = (1.0 - w) * carried(ac) + w * carried(bc)
+        est = (1.0 - w) * carried(ac, has_a) + w * carried(bc, has_b)
         pos[kk, jj] = est.astype(np.float32)
     project_rest_spacing(arrays, rest_spacing, projection_passes)
 

@@ -68,8 +68,20 @@ def follow_average(session, init_points: np.ndarray, k0: int, window: int, gamma
     return idx, pos
 
 
-def initialise(session, init_points: np.ndarray, k0: int, res) -> InitResult:
-    """Run the init phase for the points chosen at frame index `k0` (res: params.Resolved)."""
+def initialise(session, init_points: np.ndarray, k0: int, res, tracklets=None) -> InitResult:
+    """Run the init phase for the points chosen at frame index `k0` (res: params.Resolved).
+
+    Two generalisations of thesis 3.4, both for a rope that is slack at the init frame
+    (part of it lying on the floor, say):
+
+    * order: the chain order of the window averages, unless the markers' own fragments
+      (`tracklets`) reach a frame within EXTENDED_SECONDS where the rope is more stretched out
+      (longest shortest-path through the markers); the order is taken there, where markers lying
+      in a heap at the init frame have separated.
+    * rest spacing: markers are taped at a regular interval, so a segment whose init chord is
+      shorter than the median chord is taken as bent, and gets the median (a chord is never
+      longer than the rope between two markers, so longer ones are kept as measured).
+    """
     frame_no = int(session.frame_numbers[k0])
     init_points = np.asarray(init_points, dtype=np.int64)
     gamma = res.units(res.gamma_m)
@@ -87,11 +99,102 @@ def initialise(session, init_points: np.ndarray, k0: int, res) -> InitResult:
             f"pick a frame where the rope hangs still, or raise --max-temp-markers / --gamma")
     idx, pos, init_points = idx[:, keep], pos[:, keep], init_points[keep]
     average = pos.mean(axis=0)
-    order = orient_high_end_first(chain_order(average), average, session.up_index)
+    order = chain_order(average)
+    if tracklets is not None:
+        later = _extended_positions(session, tracklets, init_points, k0, res, average, order)
+        if later is not None:
+            order = chain_order(later)
+            notes.append("init: rope order taken at a later frame where the rope is more stretched out")
+    order = orient_high_end_first(order, average, session.up_index)
     idx, pos, init_points, average = idx[:, order], pos[:, order], init_points[order], average[order]
     both = (idx[:, :-1] >= 0) & (idx[:, 1:] >= 0)
     seg = np.sqrt(((pos[:, 1:] - pos[:, :-1]) ** 2).sum(axis=2))
     with np.errstate(invalid="ignore", divide="ignore"):
         rest = np.where(both.any(axis=0), (seg * both).sum(axis=0) / both.sum(axis=0),
                         np.sqrt(((average[1:] - average[:-1]) ** 2).sum(axis=1)))
+    median = float(np.median(rest))
+    bent = rest < (1.0 - BENT_FRACTION) * median
+    if bent.any():
+        notes.append(f"init: {int(bent.sum())} segment(s) shorter than the median spacing taken as bent "
+                     f"(rest spacing {median * session.metres_per_unit:.3f} m)")
+        rest = np.where(bent, median, rest)
     return InitResult(init_points, idx, pos, average, rest, notes)
+
+
+#: a segment more than this fraction shorter than the median init chord is bent (slack rope)
+BENT_FRACTION = 0.1
+#: look this far ahead along the markers' fragments for a more stretched-out rope
+EXTENDED_SECONDS = 2.0
+
+
+def _path_length(p: np.ndarray, order: np.ndarray) -> float:
+    return float(np.sqrt(((p[order[1:]] - p[order[:-1]]) ** 2).sum(axis=1)).sum())
+
+
+def _extended_positions(session, tracklets, init_points, k0, res, average, order):
+    """(R, 3) positions at the frame (≤ EXTENDED_SECONDS after k0, all init fragments alive) where the
+    shortest path through the markers is longest, if clearly longer (5 %) than at init; else None."""
+    t = tracklets.point_tracklet[init_points]
+    last = int(tracklets.last[t].min())
+    stop = min(last, k0 + int(EXTENDED_SECONDS * res.fps))
+    if stop <= k0:
+        return None
+    frames = np.arange(k0, stop + 1, max(1, int(res.fps // 30)))  # every ~1/30 s
+    idx = tracklets.order[tracklets.start[t][None, :] + (frames[:, None] - tracklets.first[t][None, :])]
+    pts = session.points[idx].astype(np.float64)  # (n, R, 3)
+    # cheap proxy first: the spread of the markers; the chain order only for the best few
+    spread = ((pts - pts.mean(axis=1, keepdims=True)) ** 2).sum(axis=(1, 2))
+    best_len, best = _path_length(average, order) * 1.05, None
+    for i in np.argsort(spread)[::-1][:5].tolist():
+        o = chain_order(pts[i])
+        length = _path_length(pts[i], o)
+        if length > best_len:
+            best_len, best = length, pts[i]
+    return best
+
+
+#: offline: the default method is run this long from the init frame to check the rope order
+PROBE_SECONDS = 3.0
+
+
+def reorder_by_probe(session, tracklets, init: InitResult, res, k0: int, arrays) -> InitResult:
+    """Offline check of the rope order on the rope's own motion (default method only).
+
+    A rope lying in a heap at the init frame has no recoverable order there. Track
+    PROBE_SECONDS forward with the provisional order, take the frame where every trace is
+    observed and the shortest path through them is longest (the rope most stretched out), and
+    if the chain order there differs, start again with that order. The rest spacing becomes the
+    larger of the init estimate and the chord seen there (a chord never exceeds the rope
+    between two markers). The probe runs in `arrays` (a RopeArrays) and leaves them as new.
+    """
+    from .default import DefaultPass
+
+    stop = min(session.n_frames, k0 + int(PROBE_SECONDS * res.fps))
+    if stop - k0 < 3:
+        return init
+    r = len(init.init_points)
+    DefaultPass(session, tracklets, init, res, arrays).run(k0, +1, stop)
+    seen = np.all(arrays.status[k0:stop] == 0, axis=1)
+    frames = k0 + np.flatnonzero(seen)
+    pts = arrays.pos[frames].astype(np.float64)
+    arrays.reset(k0, stop)
+    if len(frames) == 0:
+        return init
+    spread = ((pts - pts.mean(axis=1, keepdims=True)) ** 2).sum(axis=(1, 2))
+    ident = np.arange(r)
+    best_len, best_order, best_pts = _path_length(pts[0], ident), None, None
+    for i in np.argsort(spread)[::-1][:8].tolist():
+        o = chain_order(pts[i])
+        length = _path_length(pts[i], o)
+        if length > 1.05 * best_len:
+            best_len, best_order, best_pts = length, o, pts[i]
+    if best_order is None or np.array_equal(best_order, ident) or np.array_equal(best_order, ident[::-1]):
+        return init
+    order = orient_high_end_first(best_order, init.average, session.up_index)
+    chords = np.sqrt(((best_pts[order[1:]] - best_pts[order[:-1]]) ** 2).sum(axis=1))
+    old_rest = np.sqrt(((init.average[order[1:]] - init.average[order[:-1]]) ** 2).sum(axis=1))
+    rest = np.maximum(chords, old_rest)
+    notes = list(init.notes) + ["init: rope order corrected from a frame where the rope is stretched out "
+                                "(it lay in a heap at the init frame)"]
+    return InitResult(init.init_points[order], init.window_points[:, order], init.window_positions[:, order],
+                      init.average[order], rest, notes)

@@ -11,7 +11,7 @@ from .character import link_character
 from .default import track_default
 from .errors import Cancelled
 from .gap_repair import repair_gaps
-from .init_phase import initialise
+from .init_phase import initialise, reorder_by_probe
 from .params import resolve
 from .selection import init_frame_index, select_points
 from .state import RopeArrays
@@ -39,15 +39,17 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     k0 = init_frame_index(session, init_frame)
     res = resolve(params, session.fps, session.metres_per_unit, session.n_frames - k0)
     sel, notes = select_points(session, selection, k0, res)
-    init = initialise(session, sel, k0, res)
-    notes += init.notes
-    timings["init"] = time.perf_counter() - t0
     report(0.0)
-
-    arrays = RopeArrays(session.n_frames, len(init.init_points), session.n_points)
     t = time.perf_counter()
     tracklets = build_tracklets(session.points, session.offsets, session.fragment_ids, res.units(res.jump_m))
     timings["tracklets"] = time.perf_counter() - t
+    t = time.perf_counter()
+    init = initialise(session, sel, k0, res, tracklets)
+    arrays = RopeArrays(session.n_frames, len(init.init_points), session.n_points)
+    if res.method == "default" and not res.online:
+        init = reorder_by_probe(session, tracklets, init, res, k0, arrays)
+    notes += init.notes
+    timings["init"] = time.perf_counter() - t
     t = time.perf_counter()
     if res.method == "thesis":
         track_thesis(session, init, res, arrays, k0, progress)
@@ -61,6 +63,7 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         timings["gap_repair"] = time.perf_counter() - t
     report(0.8)
     t = time.perf_counter()
+    tracklets.point_tracklet = None  # not needed any more: free it before the character stage
     point_track = link_character(session.points, session.offsets, tracklets, arrays.point_trace, res)
     timings["character"] = time.perf_counter() - t
     del tracklets

@@ -22,6 +22,13 @@ class RopeArrays:
         self.pidx = np.full((n_frames, n_traces), -1, dtype=np.int64)
         self.point_trace = np.full(n_points, -1, dtype=np.int32)
 
+    def reset(self, k_from: int, k_to: int):
+        """Frames k_from..k_to-1 back to untracked, and no point taken (after a probe run)."""
+        self.pos[k_from:k_to] = np.nan
+        self.status[k_from:k_to] = INVENTED
+        self.pidx[k_from:k_to] = -1
+        self.point_trace.fill(-1)
+
     def observe(self, k, traces, point_indices, points):
         """Frame index k: traces (array) took point_indices (array) with coordinates points (M, 3)."""
         self.pos[k, traces] = points

@@ -61,11 +61,14 @@ def frame_index_of_points(offsets: np.ndarray) -> np.ndarray:
     return np.repeat(np.arange(len(counts), dtype=np.int32), counts)
 
 
-def _from_keys(points: np.ndarray, frame: np.ndarray, key: np.ndarray, jump: float, source: str) -> Tracklets:
-    """Group points by `key` (-1 = a point of its own), split runs at skipped frames and jumps."""
+def _from_keys(points: np.ndarray, frame: np.ndarray, key: np.ndarray, jump: float, source: str,
+               order: np.ndarray | None = None) -> Tracklets:
+    """Group points by `key` (-1 = a point of its own), split runs at skipped frames and jumps.
+    `order`: the points sorted by (key, frame) when already known."""
     n = len(points)
     idx_dtype = np.int32 if n < 2**31 - 1 else np.int64
-    order = np.argsort(key, kind="stable").astype(idx_dtype, copy=False)  # frame order within a key
+    if order is None:
+        order = np.argsort(key, kind="stable").astype(idx_dtype, copy=False)  # frame order within a key
     brk = np.empty(n, dtype=bool)
     if n:
         brk[0] = True
@@ -93,7 +96,47 @@ def _from_keys(points: np.ndarray, frame: np.ndarray, key: np.ndarray, jump: flo
 def from_fragment_ids(points, offsets, fragment_ids, jump: float) -> Tracklets:
     """Tracklets from the capture software's fragment IDs; `jump` in file units."""
     frame = frame_index_of_points(offsets)
-    return _from_keys(points, frame, fragment_ids, jump, "fragment-ids")
+    order = order_by_fragment(frame, fragment_ids)
+    return _from_keys(points, frame, fragment_ids, jump, "fragment-ids", order)
+
+
+def order_by_fragment(frame: np.ndarray, fid: np.ndarray) -> np.ndarray:
+    """(N,) point indices sorted by (fragment ID, frame), points without an ID last, in O(N).
+
+    A capture software's fragment is one run of consecutive frames with one point each, so a
+    point's place is its fragment's start + (its frame − the fragment's first frame): a counting
+    sort with no N log N sort and no int64 N-sized temporaries (a one-hour take has 26 M points).
+    Fragments that are not such runs (a skipped frame, two points in a frame) are sorted apart.
+    """
+    n = len(fid)
+    idx_dtype = np.int32 if n < 2**31 - 1 else np.int64
+    order = np.empty(n, dtype=idx_dtype)
+    named = fid >= 0
+    n_frag = int(fid.max()) + 1 if n and named.any() else 0
+    if n_frag == 0:
+        order[:] = np.arange(n, dtype=idx_dtype)
+        return order
+    first = np.full(n_frag, np.iinfo(np.int64).max, dtype=np.int64)
+    last = np.full(n_frag, -1, dtype=np.int64)
+    np.minimum.at(first, fid[named], frame[named])
+    np.maximum.at(last, fid[named], frame[named])
+    count = np.bincount(fid[named], minlength=n_frag)
+    run = (last - first + 1) == count  # one point in each frame of [first, last]
+    start = np.zeros(n_frag, dtype=np.int64)
+    np.cumsum(np.where(run, count, 0)[:-1], out=start[1:])
+    n_run = int(np.where(run, count, 0).sum())
+    for a in range(0, n, CHUNK):
+        b = min(n, a + CHUNK)
+        f_id = fid[a:b]
+        ok = f_id >= 0
+        ok[ok] = run[f_id[ok]]
+        pos = start[f_id[ok]] + (frame[a:b][ok] - first[f_id[ok]])
+        order[pos] = (a + np.flatnonzero(ok)).astype(idx_dtype)
+    rest = np.flatnonzero(named & ~run[np.maximum(fid, 0)])  # irregular fragments: sort them apart
+    rest = rest[np.argsort(fid[rest], kind="stable")]
+    order[n_run:n_run + len(rest)] = rest
+    order[n_run + len(rest):] = np.flatnonzero(~named)
+    return order
 
 
 def link_frames(points, offsets, radius: float, ratio: float = 2.0, chunk_frames: int = 2048) -> np.ndarray:
