@@ -149,6 +149,7 @@ def test_plan_runs_keeps_gaps_two_seconds_apart_and_on_seen_markers():
         run = sorted(run, key=lambda g: g.start)
         for a, b in zip(run, run[1:], strict=False):
             assert b.start - a.stop >= 200
+    assert len(set(placed)) == len(placed)  # no gap drawn twice
     for g in placed:
         assert g.start >= 100
         assert observed[g.start - 2:g.stop + 2, g.first_marker:g.first_marker + g.n_markers].all()
@@ -221,6 +222,7 @@ def test_a_hand_made_swap_gives_the_known_scores():
     assert s.false_rope_pct == 0.0
     assert s.all_within_pct == pytest.approx(100.0 * 48 / 60)  # markers 0, 1 are 10 cm off in the swap
     assert s.unmatched_markers == 0
+    assert s.trace_marker == (0, 1, 2)  # majority survives the swap
 
 
 def test_a_swap_of_five_frames_or_less_is_not_counted():
@@ -253,3 +255,11 @@ def test_traces_are_matched_to_markers_by_majority():
     trace_marker, marker_trace = labelling.match_traces(point_trace, point_kind, point_marker, 4, 3)
     np.testing.assert_array_equal(trace_marker, [1, 1, 0, -1])
     np.testing.assert_array_equal(marker_trace, [2, 0, -1])  # trace 0 has more votes for marker 1 than trace 1
+
+
+def test_plan_runs_never_draws_the_same_gap_twice():
+    observed = np.zeros((400, 1), dtype=bool)
+    observed[:20] = True  # a 10-frame gap with 2 frames of context fits at starts 2..8 only
+    runs = gaps.plan_runs(observed, 100.0, 0, [(1, 10)], per_case=10, rng=np.random.default_rng(0))
+    starts = sorted(g.start for run in runs for g in run)
+    assert starts == list(range(2, 9))  # all seven possible gaps, each once, then the planner stops

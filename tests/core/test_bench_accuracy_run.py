@@ -68,6 +68,7 @@ def test_a_tracker_7_mm_off_scores_7_mm_on_every_gap(monkeypatch):
         s = res.labelling[m]
         assert s.right_trace_pct > 99.9 and s.false_rope_pct == 0.0 and s.swaps == 0
         assert s.all_within_pct == 100.0
+        assert s.trace_marker == tuple(range(truth.rope.shape[1]))[::-1]
     # the baselines filled the very same gaps
     keys = {m: sorted((r.start_frame, r.marker, r.length) for r in res.records if r.method == m)
             for m in accuracy.METHODS}

@@ -200,3 +200,12 @@ def test_truth_round_trips_through_npz(default_take, tmp_path):
     assert back.idle_frame == truth.idle_frame
     assert back.corruption == truth.corruption
     np.testing.assert_allclose(back.skeleton.world()[1], truth.skeleton.world()[1], atol=1e-5)
+
+
+def test_approach_hysteresis_on_a_hand_made_case():
+    from ropemocap_addon.core.synth.corruption import _hysteresis
+
+    # distance (cm) of one marker to its neighbour over 9 frames; threshold 1.5, release beyond 3
+    d = np.array([5, 1, 2, 1, 2.5, 4, 1, 1, 5.0])[:, None]
+    state = _hysteresis(d < 1.5, ~(d < 3.0))
+    assert state[:, 0].tolist() == [False, True, True, True, True, False, True, True, False]

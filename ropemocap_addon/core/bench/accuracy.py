@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CommandError
-from ..session import Session
+from ..session import ReadError, Session
 from . import baselines, gaps, labelling, report
 
 #: gap lengths in frames and block sizes of the thesis's Fig. 4.4 protocol
@@ -45,6 +45,8 @@ QUICK_GAP_LENGTHS = (10, 30)
 QUICK_MARKERS_HELD = (1, 3)
 #: the thesis's failure rule: an invented marker more than this far from the actual one is lost (m)
 LOST_M = 0.5
+#: gaps per session for every (markers held, gap length) in a full run
+DEFAULT_GAPS_PER_CASE = 8
 #: gaps sharing a tracker run are at least this far apart (s)
 SEPARATION_S = 2.0
 #: frames either side of a gap where the held-back markers must be seen (so the gap is exactly n long)
@@ -274,6 +276,19 @@ def run_session(name: str, session: Session, truth, lengths, markers_held, per_c
     return result
 
 
+def _run_path(path: Path, lengths, markers_held, per_case: int, seed: int) -> SessionResult | str:
+    """run_session on a session file (what one worker process does); the message of a file that
+    cannot be read, as a string (an exception with custom arguments does not cross processes)."""
+    name = path.name.split(".")[0]
+    print(f"{name}: reading {path}", flush=True)
+    try:
+        session, truth = load_sample(path)
+    except (ReadError, CommandError) as exc:
+        return str(exc)
+    return run_session(name, session, truth, lengths, markers_held, per_case, seed=seed,
+                       log=lambda s: print(s, flush=True))
+
+
 # --- command ---------------------------------------------------------------------------
 
 
@@ -288,8 +303,11 @@ def add_arguments(parser):
                         help=f"a much smaller run (gaps of {'/'.join(map(str, QUICK_GAP_LENGTHS))} frames, "
                              f"{'/'.join(map(str, QUICK_MARKERS_HELD))} markers, one gap each) for tests and CI")
     parser.add_argument("--gaps-per-case", type=int, default=None, metavar="G",
-                        help="gaps per session for every (markers held, gap length) (default 6; --quick 1)")
+                        help=f"gaps per session for every (markers held, gap length) (default {DEFAULT_GAPS_PER_CASE}; "
+                             "--quick 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the gap placement (default 0)")
+    parser.add_argument("--jobs", type=int, default=2, metavar="N",
+                        help="sessions run in parallel processes (default 2; 1 runs everything in this process)")
     parser.add_argument("--csv", action="store_true",
                         help="also write DIR/accuracy_gaps.csv: every marker-gap and method with its error")
 
@@ -298,20 +316,26 @@ def run(args) -> int:
     quick = bool(getattr(args, "quick", False))
     lengths = QUICK_GAP_LENGTHS if quick else GAP_LENGTHS
     markers_held = QUICK_MARKERS_HELD if quick else MARKERS_HELD
-    per_case = args.gaps_per_case if args.gaps_per_case is not None else (1 if quick else 6)
+    per_case = args.gaps_per_case if args.gaps_per_case is not None else (1 if quick else DEFAULT_GAPS_PER_CASE)
     if per_case < 1:
         raise CommandError("--gaps-per-case must be 1 or more")
     out = Path(args.out) if args.out else (Path("accuracy-quick") if quick else DEFAULT_OUT)
     paths = find_sessions(args.sessions)
     t0 = time.perf_counter()
-    results = []
-    for path in paths:
-        name = path.name.split(".")[0]
-        print(f"{name}: reading {path}", flush=True)
-        session, truth = load_sample(path)  # a ReadError becomes one line on stderr (cli.main)
-        results.append(run_session(name, session, truth, lengths, markers_held, per_case, seed=args.seed,
-                                   log=lambda s: print(s, flush=True)))
+    jobs = max(1, min(int(args.jobs), len(paths)))
+    work = [(p, lengths, markers_held, per_case, args.seed) for p in paths]
+    if jobs == 1:
+        results = [_run_path(*w) for w in work]
+    else:
+        # one session per process: sessions are independent and a tracker run is single-threaded numpy
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            results = list(pool.map(_run_path, *zip(*work, strict=True)))
     seconds = time.perf_counter() - t0
+    failed = [r for r in results if isinstance(r, str)]
+    if failed:
+        raise CommandError("; ".join(failed))
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -101,12 +101,14 @@ def plan_runs(observed: np.ndarray, fps: float, first_index: int, cases, per_cas
     n_frames = observed.shape[0]
     sep = int(round(separation_s * fps))
     window = max(1, int(round(0.5 * fps)))  # how far ahead of the cursor a start may be drawn
-    valid = {c: valid_starts(observed, c[0], c[1], context, first_index) for c in cases}
+    valid = {c: valid_starts(observed, c[0], c[1], context, first_index) for c in cases}  # consumed as drawn
     remaining = {c: (per_case if valid[c].any() else 0) for c in cases}
     runs: list[list[Gap]] = []
+    empty_tries = 0
     while any(remaining.values()) and len(runs) < max_runs:
         run: list[Gap] = []
-        cursor = first_index + int(rng.integers(0, window))
+        # a random phase spreads the starts; after an empty run, start right at the first frame
+        cursor = first_index + (int(rng.integers(0, window)) if empty_tries == 0 else 0)
         while cursor < n_frames:
             # Most-needed cases first, longer gaps first among equals (they are the hardest to place).
             todo = sorted((c for c in cases if remaining[c] > 0), key=lambda c: (-remaining[c], -c[1], rng.random()))
@@ -121,6 +123,7 @@ def plan_runs(observed: np.ndarray, fps: float, first_index: int, cases, per_cas
                 pick = int(rng.integers(0, len(s_rel)))
                 start = cursor + int(s_rel[pick])
                 gap = Gap(first_marker=int(blocks[pick]), n_markers=case[0], start=start, length=case[1])
+                valid[case][start, gap.first_marker] = False  # never the same gap twice
                 run.append(gap)
                 remaining[case] -= 1
                 cursor = gap.stop + sep
@@ -129,7 +132,11 @@ def plan_runs(observed: np.ndarray, fps: float, first_index: int, cases, per_cas
             if not placed:
                 cursor += window
         if not run:
-            break
+            empty_tries += 1
+            if empty_tries > 1:
+                break  # nothing left that the session can hold
+            continue
+        empty_tries = 0
         runs.append(run)
     return runs
 

@@ -12,7 +12,8 @@ On a kinematic jump-rope take (core/bench/kinematic_take.py: 14 rope markers amo
   visible rope samples, mean error of invented samples;
 * frame-to-frame deformable CPD (pycpd.DeformableRegistration, a dev dependency)
   on the same rope points over a short slice, as frames/s and the ratio;
-* peak memory of `track` on a 1-hour take (the 10-minute take tiled six times)
+* peak memory of `track` on a 1-hour take (the 10-minute take six times, every
+  other copy backwards in time so the rope never jumps)
   in a fresh subprocess: VmHWM − VmRSS before tracking, against the take's own
   float32 point data.
 
@@ -139,10 +140,12 @@ def memory_run(args):
         print(f"  memory, {m['frames']} frames ({m['frames'] / args.fps / 3600:.2f} h), {m['points']} points: "
               f"point data {m['points_bytes'] / 1e6:.0f} MB float32; track() peak above the loaded session "
               f"{m['peak_above'] / 1e6:.0f} MB = {m['peak_above'] / m['points_bytes']:.2f}x the point data "
-              f"(whole process {m['peak_total'] / 1e6:.0f} MB); {m['seconds']:.1f} s wall")
+              f"(whole process {m['peak_total'] / 1e6:.0f} MB; numpy allocations traced by tracemalloc "
+              f"{m['traced_peak'] / m['points_bytes']:.2f}x; high-water reset "
+              f"{'worked' if m['reset_ok'] else 'FAILED: the peak includes loading'}); {m['seconds']:.1f} s wall")
 
 
-#: subprocess 1: a long take = the 10-minute kinematic take tiled, saved as .npy files
+#: subprocess 1: a long take = the 10-minute kinematic take tiled forwards and backwards, saved as .npy
 _GENERATE = r"""
 import sys, json, numpy as np
 from ropemocap_addon.core.bench.kinematic_take import make_take
@@ -151,10 +154,17 @@ piece = min(seconds, 600.0)
 s, tr = make_take(seconds=piece, fps=fps, n_character=48, seed=seed)
 reps = int(np.ceil(seconds / piece))
 n, f, nf = s.n_points, s.n_frames, len(s.fragment_names)
-np.save(out + "/points.npy", np.tile(s.points, (reps, 1)))
-offs = np.concatenate([[0]] + [s.offsets[1:] + i * n for i in range(reps)])
-np.save(out + "/offsets.npy", offs)
-np.save(out + "/fids.npy", np.concatenate([s.fragment_ids + i * nf for i in range(reps)]).astype(np.int32))
+# every other copy runs backwards in time, so the take stays continuous (no teleport at the seams)
+counts = np.diff(s.offsets)
+rev = np.arange(f)[::-1]
+rev_off = np.concatenate([[0], np.cumsum(counts[rev])])
+src = np.repeat(s.offsets[rev] - rev_off[:-1], counts[rev]) + np.arange(n)
+pts = [s.points, s.points[src]]
+fids = [s.fragment_ids, s.fragment_ids[src]]
+offs = [s.offsets[1:], rev_off[1:]]
+np.save(out + "/points.npy", np.concatenate([pts[i % 2] for i in range(reps)]))
+np.save(out + "/offsets.npy", np.concatenate([[0]] + [offs[i % 2] + i * n for i in range(reps)]))
+np.save(out + "/fids.npy", np.concatenate([fids[i % 2] + i * nf for i in range(reps)]).astype(np.int32))
 json.dump({"fps": fps, "names_count": nf * reps, "rope": tr.rope_names_at_idle, "idle": int(tr.idle_frame),
            "units": s.units}, open(out + "/meta.json", "w"))
 """
@@ -183,10 +193,15 @@ try:
 except OSError:
     pass
 base = status_kb("VmRSS")
+hwm_after_reset = status_kb("VmHWM")
+import tracemalloc
+tracemalloc.start()
 t = time.perf_counter()
 r = track(s, RopeSelection(kind="ids", names=meta["rope"]), meta["idle"])
 el = time.perf_counter() - t
+traced = tracemalloc.get_traced_memory()[1]
 peak = status_kb("VmHWM")
 print(json.dumps({"frames": int(s.n_frames), "points": int(s.n_points), "points_bytes": int(s.points.nbytes),
-                  "peak_above": peak - base, "peak_total": peak, "seconds": el}))
+                  "peak_above": peak - base, "peak_total": peak, "seconds": el, "traced_peak": traced,
+                  "reset_ok": hwm_after_reset <= base * 1.05}))
 """

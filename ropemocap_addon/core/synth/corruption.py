@@ -101,10 +101,13 @@ def corrupt(true_pos, n_rope: int, occ_centres, occ_radii, fps: float, params: C
 
     noisy = true_pos + rng["jitter"].normal(0.0, params.jitter_m, true_pos.shape) if params.jitter_m else true_pos
 
-    candidates, near = _proximity(true_pos, exists, visible, n_rope, params, protect)
+    candidates, near, within_twice = _proximity(true_pos, exists, visible, n_rope, params, protect)
     pairs = _merge_pairs(*candidates)
-    # close approach onsets break a marker's fragment (rope markers and the markers they approach)
-    onset = near & ~np.vstack([np.zeros((1, n_markers), bool), near[:-1]])
+    # close approach onsets break a marker's fragment (rope markers and the markers they approach);
+    # with hysteresis: an approach ends only beyond twice the distance, so a marker hovering at the
+    # threshold is one approach, not one per frame
+    approaching = _hysteresis(near, ~within_twice)
+    onset = approaching & ~np.vstack([np.zeros((1, n_markers), bool), approaching[:-1]])
 
     merged_flag = np.zeros((n_frames, n_markers), dtype=bool)
     for f, a, b in pairs:
@@ -236,14 +239,16 @@ def _proximity(true_pos, exists, visible, n_rope, params, protect, chunk=4096):
 
     Returns ((f, a, b, d) arrays of merge candidates: rope marker a and marker b, both
     visible, closer than merge_m at frame f, b > a when b is a rope marker; d their
-    distance) and near (F, M) bool: the marker is within approach_m of another (one of
-    them a rope marker).
+    distance), near (F, M) bool: the marker is within approach_m of another (one of
+    them a rope marker), and within_twice (F, M): the same within 2 * approach_m.
     """
     n_frames, n_markers = exists.shape
     near = np.zeros((n_frames, n_markers), dtype=bool)
+    within_twice = np.zeros((n_frames, n_markers), dtype=bool)
     found = [[], [], [], []]
+    empty = tuple(np.zeros(0, dtype) for dtype in (np.int64, np.int64, np.int64, float))
     if n_rope == 0 or (params.merge_m <= 0 and params.approach_m <= 0):
-        return tuple(np.zeros(0, dtype) for dtype in (np.int64, np.int64, np.int64, float)), near
+        return empty, near, within_twice
     safe = np.where(exists[..., None], true_pos, 1e9)
     idx = np.arange(n_rope)
     for start in range(0, n_frames, chunk):
@@ -252,9 +257,10 @@ def _proximity(true_pos, exists, visible, n_rope, params, protect, chunk=4096):
         dist[:, idx, idx] = np.inf
         both_vis = visible[sl, :n_rope, None] & visible[sl, None, :]
         if params.approach_m > 0:
-            close = (dist < params.approach_m) & both_vis
-            near[sl, :n_rope] |= close.any(axis=2)  # rope marker j near anything
-            near[sl] |= close.any(axis=1)           # any marker near some rope marker
+            for out, limit in ((near, params.approach_m), (within_twice, 2 * params.approach_m)):
+                close = (dist < limit) & both_vis
+                out[sl, :n_rope] |= close.any(axis=2)  # rope marker j near anything
+                out[sl] |= close.any(axis=1)           # any marker near some rope marker
         if params.merge_m > 0:
             merge = (dist < params.merge_m) & both_vis & ~protect[sl, None, None]
             f, a, b = np.nonzero(merge)
@@ -263,8 +269,17 @@ def _proximity(true_pos, exists, visible, n_rope, params, protect, chunk=4096):
             for out, v in zip(found, (f + start, a, b, dist[f, a, b]), strict=True):
                 out.append(v)
     if not found[0]:
-        return tuple(np.zeros(0, dtype) for dtype in (np.int64, np.int64, np.int64, float)), near
-    return tuple(np.concatenate(v) for v in found), near
+        return empty, near, within_twice
+    return tuple(np.concatenate(v) for v in found), near, within_twice
+
+
+def _hysteresis(enter, leave) -> np.ndarray:
+    """(F, M) bool state per column: switches on at `enter`, off at `leave`, else holds (starts off)."""
+    n_frames = len(enter)
+    frames = np.arange(n_frames)[:, None]
+    last_event = np.maximum.accumulate(np.where(enter | leave, frames, -1), axis=0)
+    cols = np.arange(enter.shape[1])[None, :]
+    return (last_event >= 0) & enter[np.maximum(last_event, 0), cols]
 
 
 def _merge_pairs(f, a, b, d):

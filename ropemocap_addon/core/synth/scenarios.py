@@ -110,14 +110,8 @@ def _grip(rot, pos, side: str, offsets=None) -> np.ndarray:
     return attach(rot, pos, side + "Hand", (offsets or GRIP_OFFSETS)[side + "Hand"])
 
 
-#: the direction (hand rest frame) in which a held rope leaves the fist: out of the pinky side (-Z),
-#: or along a handle out of the thumb side (+Z)
-PINKY_EXIT = (0.0, 0.0, -1.0)
-THUMB_EXIT = (0.0, 0.0, 1.0)
-
-
 def _finish(t, plan, fps, rope, pins_by_side, initial_fn, idle_end, holders, notes="", fixed_pins=None,
-            grip_offsets=None, exit_dir=None):
+            grip_offsets=None):
     """Build the motion, the marker set, the occluders and the pins of a skeleton scenario."""
     motion = build_motion(plan, fps)
     rot, pos = motion.world()
@@ -125,13 +119,6 @@ def _finish(t, plan, fps, rope, pins_by_side, initial_fn, idle_end, holders, not
     centres, radii = occluder_spheres(pos, rot)
     solid = solid_spheres()
     pins = {end: _grip(rot, pos, side, grip_offsets) for end, side in pins_by_side.items()}
-    if exit_dir is not None:
-        # clamp: the second particle is held one segment along the exit direction, so the rope
-        # leaves the fist (or handle) in a fixed direction instead of flopping back over the wrist
-        offsets = grip_offsets or GRIP_OFFSETS
-        for end, side in pins_by_side.items():
-            tip = np.asarray(offsets[side + "Hand"]) + rope.segment_m * np.asarray(exit_dir)
-            pins[end + 1 if end >= 0 else end - 1] = _grip(rot, pos, side, {side + "Hand": tip})
     if fixed_pins:
         pins.update(fixed_pins(pins))
     return Scene(rope=rope, pins=pins, initial=initial_fn(pins), skeleton=motion, character=markers,
@@ -216,7 +203,7 @@ def ribbon_swing(t, fps, rng):
         return settle_shape(rope, pins[0][0], [-1, 0, 0.3])
 
     return _finish(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
-                   {"end0": "RightHand", "end1": "free"}, notes="ribbon swing", exit_dir=PINKY_EXIT)
+                   {"end0": "RightHand", "end1": "free"}, notes="ribbon swing")
 
 
 def hook_pickup(t, fps, rng):
@@ -276,8 +263,7 @@ def whip(t, fps, rng):
         return settle_shape(rope, pins[0][0], [-0.1, 0, 1])
 
     return _finish(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
-                   {"end0": "RightHand", "end1": "free"}, notes=f"whip, a crack every {period:.2f} s",
-                   exit_dir=THUMB_EXIT)
+                   {"end0": "RightHand", "end1": "free"}, notes=f"whip, a crack every {period:.2f} s")
 
 
 def floor_drag(t, fps, rng):
@@ -306,8 +292,7 @@ def floor_drag(t, fps, rng):
         return settle_shape(rope, pins[0][0], [-0.2, 0, -1])
 
     return _finish(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
-                   {"end0": "RightHand", "end1": "free"}, notes="walks a 2 m radius circle dragging the rope",
-                   exit_dir=PINKY_EXIT)
+                   {"end0": "RightHand", "end1": "free"}, notes="walks a 2 m radius circle dragging the rope")
 
 
 def _walk_feet(t, root_xz, yaw, walk_ph):

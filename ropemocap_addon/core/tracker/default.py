@@ -3,31 +3,41 @@
 How a pass works (forward; the backward pass is the same with time reversed):
 
 * Every trace *rides* a tracklet (a fragment the capture software, or our own
-  frame linking, already followed). While all traces ride, whole stretches of
-  frames are copied with one gather, up to the first frame where some
-  tracklet ends. This is why the method runs at tens of thousands of frames
-  per second: the per-frame search happens only where it is needed.
-* Each copied stretch is checked against the rope's structure: two
-  consecutive traces may not be further apart than their rest spacing
-  l_j·(1 + stretch) + tolerance. A violation means a fragment ID wandered off
-  the rope (a swap with a hand marker, a reused ID): the trace whose claim is
-  the most recent lets go of that tracklet from there on, and may not take it
-  again (ghost rejection).
-* A free trace is searched for frame by frame. Its prediction blends its own
-  constant-velocity extrapolation with the motion of its nearest observed
-  neighbours since it was last seen (weighted by arc length along the rope),
-  α = 1/gap as in thesis eq. 3.6. The search radius grows with the gap
-  (γ·(1 + 0.5·(gap − 1)), at most gamma_max) so a rope can be re-acquired after
-  several consecutive markers vanished, and a candidate must (a) not be taken,
-  (b) keep the rest spacing to the nearest observed traces on both sides,
-  (c) at a rope end, be about one rest spacing from its neighbour (a hand
-  marker next to the handle is not), (d) not belong to a tracklet that existed
-  while the trace was still seen on another point (two points of one frame are
-  two markers). Free traces and candidates are matched one-to-one, greedily by
-  cost = distance/radius + relative rest-spacing error.
+  frame linking, already followed). Whole stretches of frames are copied with
+  one gather (a *block*), up to the first frame where some tracklet ends. This
+  is why the method runs at tens of thousands of frames per second: the
+  frame-by-frame work happens only at *events*.
+* Each block is checked against the rope's structure: two traces riding next
+  to each other (among the riding ones) may not be further apart than the rope
+  between them, arc·(1 + stretch) + tolerance. A violation means a fragment ID
+  wandered off the rope (a swap with a hand marker, a reused ID): the trace
+  whose claim is the most recent lets go of that tracklet from there on and may
+  not take it again (ghost rejection).
+* A free trace is predicted for all frames of a block at once: its own
+  constant-velocity extrapolation blended with its last position moved as its
+  nearest riding neighbours moved since (weighted by arc length), α = 1/gap as
+  in thesis eq. 3.6. A trace seen from one side only (a rope end, or the last
+  few markers all missing) is instead carried in the local frame of its three
+  nearest riding markers, which turns with the rope around a handle. The
+  search radius grows with the gap (γ·(1 + 0.5·(gap − 1)), 0.1 per frame for
+  local-frame predictions, at most gamma_max), so the rope is re-acquired after
+  several consecutive markers vanished.
+* Gates for a candidate: (a) not taken, (b) within reach of the nearest
+  observed traces on both sides (rest spacing·(1 + stretch) + tolerance),
+  (c) not part of a tracklet that existed while the trace was still seen on
+  another point (two points of one frame are two markers), (d) not banned.
+  The first frame of a block with a passing candidate is an event, done by
+  :meth:`DefaultPass._frame`: free traces and candidates are matched
+  one-to-one, greedily by cost = distance/radius + relative spacing error
+  (stretch fully, compression and folding a little).
+* Rope ends next to hand markers: when the end trace took a hand marker during
+  an occlusion, the true end comes back beside it; of the two, the one that
+  keeps the rest spacing to the neighbour is the end (:meth:`_end_swap`).
+* Merged markers (two rope markers seen as one point): the point goes to one
+  trace, the other is invented (never two traces on one point).
 * A trace that finds nothing is invented at its prediction (pulled back within
-  reach of its observed neighbours); offline, :mod:`.gap_repair` replaces
-  those with a both-ends estimate afterwards.
+  reach of its riding neighbours); offline, :mod:`.gap_repair` replaces those
+  with a both-ends estimate afterwards.
 """
 
 from __future__ import annotations
@@ -42,11 +52,10 @@ from .state import RopeArrays
 
 #: frames handled at once while some trace is free (bounds the candidate arrays)
 BLOCK_FRAMES = 128
+#: cost weight of a chord shorter than the rest spacing (a rope bends between markers; stretch weighs 1)
 COMPRESSION_WEIGHT = 0.25
+#: cost weight of a rope folded back on itself between a trace and a further observed neighbour
 FOLD_WEIGHT = 0.25
-END_TAUT = False
-USE_END_SWAP = True
-ADJACENT_ONLY = False
 #: search radius growth per gap frame for a rope end predicted from its local frame (γ's growth otherwise)
 END_LOCAL_GROWTH = 0.1
 #: a new fragment beside a rope end is compared with the ridden one over this long
@@ -69,7 +78,6 @@ class DefaultPass:
         self.init_points = init.init_points
         tol = res.units(res.spacing_tol_m)
         self.tol = tol
-        self.max_sep = self.rest * (1.0 + res.stretch) + tol  # (R-1,)
         self.gamma = res.units(res.gamma_m)
         self.gamma_max = max(self.gamma, res.units(res.gamma_max_m))
         self.progress = progress
@@ -117,8 +125,6 @@ class DefaultPass:
         between them (arc of rest spacings) stretched by `stretch`, plus the tolerance."""
         arc = self.arc[riding[1:]] - self.arc[riding[:-1]]
         lim = arc * (1.0 + self.res.stretch) + self.tol
-        if ADJACENT_ONLY:
-            lim = np.where(np.diff(riding) == 1, lim, np.inf)
         return lim
 
     # --- a pass ----------------------------------------------------------------------
@@ -251,7 +257,7 @@ class DefaultPass:
         over half the spacing tolerance and the new one's is below half of it, the end trace
         switches to it (and never takes the old one back).
         """
-        if n_ok <= 0 or len(riding) < 2 or not USE_END_SWAP:
+        if n_ok <= 0 or len(riding) < 2:
             return None
         tl = self.tl
         best = None
@@ -526,13 +532,6 @@ class DefaultPass:
         # further observed neighbours: prefer a rope that is not folded back on itself (keeps the order)
         err += FOLD_WEIGHT * np.where((has_l & ~adj_l)[:, None], np.maximum(0.0, 1.0 - to_l / dl[:, None]), 0.0)
         err += FOLD_WEIGHT * np.where((has_r & ~adj_r)[:, None], np.maximum(0.0, 1.0 - to_r / dr[:, None]), 0.0)
-        if END_TAUT:
-            # at a rope end the segment to the neighbour stays near its rest length (not a hand marker)
-            end = ((free == 0) | (free == self.n_traces - 1)) & (adj_l | adj_r)
-            if end.any():
-                near = np.where(adj_l[:, None], np.abs(to_l - dl[:, None]), np.abs(to_r - dr[:, None]))
-                lim = np.where(adj_l, dl, dr) * stretch + tol
-                ok &= ~end[:, None] | (near <= lim[:, None])
         # a tracklet seen together with the trace's last point is another marker
         ct = self.tl.point_tracklet[cidx]
         lk = geom["lk"]

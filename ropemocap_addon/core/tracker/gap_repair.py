@@ -53,12 +53,26 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
     fr = np.arange(n_frames, dtype=np.int32)[:, None]
     prev = np.maximum.accumulate(np.where(obs, fr, -1).astype(np.int32), axis=0)
     nxt = np.minimum.accumulate(np.where(obs, fr, n_frames).astype(np.int32)[::-1], axis=0)[::-1]
-    kk, jj = np.nonzero(~obs)
+    left, right = _nearest_observed_along_rope(obs)
+    rows = max(1, REPAIR_CHUNK // max(1, r))
+    for f0 in range(0, n_frames, rows):  # in chunks of frames: bounded memory when much is invented
+        _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, min(n_frames, f0 + rows))
+    del prev, nxt, left, right
+    project_rest_spacing(arrays, rest_spacing, projection_passes)
+
+
+#: invented samples are repaired this many (frame, trace) entries at a time
+REPAIR_CHUNK = 1 << 18
+
+
+def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1):
+    """Steps 1-2 for the invented samples of frames f0..f1-1 (in place)."""
+    n_frames, r = obs.shape
+    kk, jj = np.nonzero(~obs[f0:f1])
+    kk = kk + f0
     a, b = prev[kk, jj].astype(np.int64), nxt[kk, jj].astype(np.int64)
-    del prev, nxt
     seen = (a >= 0) | (b < n_frames)
     kk, jj, a, b = kk[seen], jj[seen], a[seen], b[seen]
-    left, right = _nearest_observed_along_rope(obs)
     lf, rf = left[kk, jj].astype(np.int64), right[kk, jj].astype(np.int64)
     arc = np.concatenate(([0.0], np.cumsum(rest_spacing)))
     has_l, has_r = lf >= 0, rf < r
@@ -82,7 +96,6 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
         ch[:, 2] = np.where(has_r, right[kk, c1], left[kk, c1])
         chain_ok = one_sided & np.all((ch >= 0) & (ch < r), axis=1)
         chain = np.clip(ch, 0, r - 1)
-    del left, right
     for _ in range(sweeps):
         here_l = pos[kk, lc].astype(np.float64)
         here_r = pos[kk, rc].astype(np.float64)
@@ -107,7 +120,6 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
 
         est = (1.0 - w) * carried(ac, has_a) + w * carried(bc, has_b)
         pos[kk, jj] = est.astype(np.float32)
-    project_rest_spacing(arrays, rest_spacing, projection_passes)
 
 
 def project_rest_spacing(arrays: RopeArrays, rest_spacing: np.ndarray, passes: int = 4):
@@ -115,21 +127,23 @@ def project_rest_spacing(arrays: RopeArrays, rest_spacing: np.ndarray, passes: i
     samples have infinite mass (never move). Vectorised over frames, one loop over segments."""
     pos, status = arrays.pos, arrays.status
     inv = status != OBSERVED
-    rows = np.flatnonzero(inv.any(axis=1))
-    if len(rows) == 0:
-        return
-    p = pos[rows].astype(np.float64)  # (M, R, 3)
-    m = inv[rows].astype(np.float64)  # inverse mass: 1 invented, 0 observed
-    for _ in range(passes):
-        for j in range(len(rest_spacing)):
-            wa, wb = m[:, j], m[:, j + 1]
-            wsum = wa + wb
-            d = p[:, j + 1] - p[:, j]
-            n = np.sqrt((d * d).sum(axis=1))
-            over = (wsum > 0) & (n > rest_spacing[j])
-            if not over.any():
-                continue
-            corr = np.where(over, (n - rest_spacing[j]) / np.where(n > 0, n, 1.0) / np.where(wsum > 0, wsum, 1.0), 0.0)
-            p[:, j] += (wa * corr)[:, None] * d
-            p[:, j + 1] -= (wb * corr)[:, None] * d
-    pos[rows] = np.where(inv[rows][:, :, None], p, pos[rows]).astype(np.float32)
+    all_rows = np.flatnonzero(inv.any(axis=1))
+    step = max(1, REPAIR_CHUNK // max(1, status.shape[1]))
+    for c0 in range(0, len(all_rows), step):  # frames are independent here: chunks bound the memory
+        rows = all_rows[c0:c0 + step]
+        p = pos[rows].astype(np.float64)  # (M, R, 3)
+        m = inv[rows].astype(np.float64)  # inverse mass: 1 invented, 0 observed
+        for _ in range(passes):
+            for j in range(len(rest_spacing)):
+                wa, wb = m[:, j], m[:, j + 1]
+                wsum = wa + wb
+                d = p[:, j + 1] - p[:, j]
+                n = np.sqrt((d * d).sum(axis=1))
+                over = (wsum > 0) & (n > rest_spacing[j])
+                if not over.any():
+                    continue
+                safe_n, safe_w = np.where(n > 0, n, 1.0), np.where(wsum > 0, wsum, 1.0)
+                corr = np.where(over, (n - rest_spacing[j]) / safe_n / safe_w, 0.0)
+                p[:, j] += (wa * corr)[:, None] * d
+                p[:, j + 1] -= (wb * corr)[:, None] * d
+        pos[rows] = np.where(inv[rows][:, :, None], p, pos[rows]).astype(np.float32)

@@ -41,7 +41,7 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     sel, notes = select_points(session, selection, k0, res)
     report(0.0)
     t = time.perf_counter()
-    tracklets = build_tracklets(session.points, session.offsets, session.fragment_ids, res.units(res.jump_m))
+    tracklets = build_tracklets(session, res.units(res.jump_m))
     timings["tracklets"] = time.perf_counter() - t
     t = time.perf_counter()
     init = initialise(session, sel, k0, res, tracklets)
@@ -57,9 +57,12 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         track_default(session, tracklets, init, res, arrays, k0, progress)
     timings["rope"] = time.perf_counter() - t
     report(0.7)
+    rest = init.rest_spacing.astype(np.float64)
+    if res.method == "default":
+        rest = refine_rest_spacing(arrays, rest)
     if not res.online and res.method == "default":
         t = time.perf_counter()
-        repair_gaps(arrays, init.rest_spacing)
+        repair_gaps(arrays, rest)
         timings["gap_repair"] = time.perf_counter() - t
     report(0.8)
     t = time.perf_counter()
@@ -80,12 +83,32 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         rope_point_index=arrays.pidx,
         point_trace=arrays.point_trace,
         point_track=point_track,
-        rest_spacing=init.rest_spacing.astype(np.float64),
+        rest_spacing=rest,
         init_frame=int(init_frame),
         params=used,
         timings=timings,
         notes=notes,
     )
+
+
+#: the rope's length between two markers is estimated as this percentile of the chords seen
+REST_PERCENTILE = 99.0
+
+
+def refine_rest_spacing(arrays: RopeArrays, rest: np.ndarray) -> np.ndarray:
+    """(R-1,) rest spacing = max(init estimate, 99th percentile of the chords observed over the take).
+
+    A chord is never longer than the rope between two markers, and a rope that was bent at the
+    init frame is taut at some time; the percentile keeps a rare wrong sample from counting.
+    """
+    out = rest.copy()
+    obs = arrays.status == OBSERVED
+    for j in range(len(rest)):
+        both = obs[:, j] & obs[:, j + 1]
+        if np.count_nonzero(both) >= 10:
+            d = np.sqrt(((arrays.pos[both, j + 1].astype(np.float64) - arrays.pos[both, j]) ** 2).sum(axis=1))
+            out[j] = max(out[j], float(np.percentile(d, REST_PERCENTILE)))
+    return out
 
 
 def observed_fraction(result: TrackResult) -> float:

@@ -8,10 +8,9 @@ whole run with one slice, and the frame-by-frame search is needed only where
 a tracklet ends. A fragment is split where it skips a frame or jumps further
 in one frame than a rope marker can move (an ID the software reused).
 
-When the session has no fragment IDs we link points ourselves between
-consecutive frames: mutual nearest neighbours within the jump radius whose
-second-nearest alternative is clearly further away (ambiguous pairs stay
-unlinked and the tracker's search decides there).
+When the session has no fragment IDs, points are linked frame to frame first
+(constant-velocity prediction, mutual nearest neighbours: core.linking), and
+those trajectories serve as fragments.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CHUNK = 1 << 20  # points per chunk for the chunked whole-take passes (bounded memory)
+CHUNK = 1 << 18  # points per chunk for the chunked whole-take passes (bounded memory)
 
 
 @dataclass
@@ -84,7 +83,8 @@ def _from_keys(points: np.ndarray, frame: np.ndarray, key: np.ndarray, jump: flo
         far = np.einsum("ij,ij->i", step, step) > jump2
         brk[a:b] = (k[1:] != k[:-1]) | (k[1:] < 0) | (f[1:] != f[:-1] + 1) | far
     start = np.flatnonzero(brk)
-    tid_sorted = np.cumsum(brk, dtype=np.int32) - 1
+    tid_sorted = np.cumsum(brk, dtype=np.int32)
+    tid_sorted -= 1
     point_tracklet = np.empty(n, dtype=np.int32)
     point_tracklet[order] = tid_sorted
     del tid_sorted, brk
@@ -118,9 +118,13 @@ def order_by_fragment(frame: np.ndarray, fid: np.ndarray) -> np.ndarray:
         return order
     first = np.full(n_frag, np.iinfo(np.int64).max, dtype=np.int64)
     last = np.full(n_frag, -1, dtype=np.int64)
-    np.minimum.at(first, fid[named], frame[named])
-    np.maximum.at(last, fid[named], frame[named])
-    count = np.bincount(fid[named], minlength=n_frag)
+    count = np.zeros(n_frag, dtype=np.int64)
+    for a in range(0, n, CHUNK):  # chunked: no N-sized copies
+        m = named[a:a + CHUNK]
+        f_id, f_fr = fid[a:a + CHUNK][m], frame[a:a + CHUNK][m]
+        np.minimum.at(first, f_id, f_fr)
+        np.maximum.at(last, f_id, f_fr)
+        count += np.bincount(f_id, minlength=n_frag)
     run = (last - first + 1) == count  # one point in each frame of [first, last]
     start = np.zeros(n_frag, dtype=np.int64)
     np.cumsum(np.where(run, count, 0)[:-1], out=start[1:])
@@ -132,84 +136,29 @@ def order_by_fragment(frame: np.ndarray, fid: np.ndarray) -> np.ndarray:
         ok[ok] = run[f_id[ok]]
         pos = start[f_id[ok]] + (frame[a:b][ok] - first[f_id[ok]])
         order[pos] = (a + np.flatnonzero(ok)).astype(idx_dtype)
-    rest = np.flatnonzero(named & ~run[np.maximum(fid, 0)])  # irregular fragments: sort them apart
+    irregular = np.flatnonzero(~run)
+    rest = np.flatnonzero(np.isin(fid, irregular)) if len(irregular) else np.zeros(0, dtype=np.int64)
+    # irregular fragments are sorted apart
     rest = rest[np.argsort(fid[rest], kind="stable")]
     order[n_run:n_run + len(rest)] = rest
     order[n_run + len(rest):] = np.flatnonzero(~named)
     return order
 
 
-def link_frames(points, offsets, radius: float, ratio: float = 2.0, chunk_frames: int = 2048) -> np.ndarray:
-    """(N,) int32 successor of each point in the next frame (-1 none) by unambiguous mutual nearest neighbour.
-
-    A pair (i in frame k, j in frame k+1) is linked when each is the other's
-    nearest, their distance is within `radius` (file units), and every other
-    point of either frame is at least `ratio` times further.
-    """
-    n = len(points)
-    counts = np.diff(offsets)
-    n_frames = len(counts)
-    succ = np.full(n, -1, dtype=np.int32)
-    if n_frames < 2 or n == 0:
-        return succ
-    q = int(counts.max())
-    r2 = radius * radius
-    ratio2 = ratio * ratio
-    for a in range(0, n_frames - 1, chunk_frames):
-        b = min(n_frames, a + chunk_frames + 1)  # frames a..b-1, pairs (k, k+1) for k in a..b-2
-        o0, o1 = offsets[a], offsets[b]
-        frame = np.repeat(np.arange(b - a), counts[a:b])
-        slot = np.arange(o1 - o0) - (offsets[a:b] - o0)[frame]
-        pad = np.full((b - a, q, 3), np.nan, dtype=np.float32)
-        pad[frame, slot] = points[o0:o1]
-        diff = pad[:-1, :, None, :] - pad[1:, None, :, :]
-        d2 = np.einsum("fijc,fijc->fij", diff, diff)
-        del diff
-        d2 = np.where(np.isnan(d2), np.inf, d2)
-        j_best = np.argmin(d2, axis=2)  # (P, q): nearest in the next frame
-        i_best = np.argmin(d2, axis=1)  # (P, q): nearest in the previous frame
-        best = np.take_along_axis(d2, j_best[:, :, None], axis=2)[:, :, 0]
-        mutual = np.take_along_axis(i_best, j_best, axis=1) == np.arange(q)[None, :]
-        # second-best distances in both directions for the ratio test
-        d2_row = d2.copy()
-        np.put_along_axis(d2_row, j_best[:, :, None], np.inf, axis=2)
-        second_row = d2_row.min(axis=2)
-        del d2_row
-        d2_col = d2.copy()
-        np.put_along_axis(d2_col, i_best[:, None, :], np.inf, axis=1)
-        second_col = d2_col.min(axis=1)  # (P, q) per point of the next frame
-        del d2_col
-        second_of_partner = np.take_along_axis(second_col, j_best, axis=1)
-        ok = mutual & (best <= r2) & (second_row >= ratio2 * best) & (second_of_partner >= ratio2 * best)
-        pf, pi = np.nonzero(ok)
-        valid = pi < counts[a + pf]
-        pf, pi = pf[valid], pi[valid]
-        pj = j_best[pf, pi]
-        succ[offsets[a + pf] + pi] = (offsets[a + pf + 1] + pj).astype(np.int32)
-    return succ
-
-
-def from_links(points, offsets, radius: float) -> Tracklets:
-    """Tracklets by linking points between consecutive frames (no fragment IDs in the file)."""
-    n = len(points)
-    succ = link_frames(points, offsets, radius)
-    pred = np.full(n, -1, dtype=np.int32)
-    has = succ >= 0
-    pred[succ[has]] = np.flatnonzero(has).astype(np.int32)
-    # head of every chain by pointer jumping: O(N log L)
-    head = np.where(pred >= 0, pred, np.arange(n, dtype=np.int32))
-    while True:
-        nxt = head[head]
-        if np.array_equal(nxt, head):
-            break
-        head = nxt
-    frame = frame_index_of_points(offsets)
-    return _from_keys(points, frame, head, np.inf, "linked")
-
-
-def build(points, offsets, fragment_ids, jump: float) -> Tracklets:
-    """Tracklets from fragment IDs when most points have one, else by linking frames."""
+def build(session, jump: float) -> Tracklets:
+    """Tracklets from the session's fragment IDs when most points have one; otherwise from
+    trajectories linked frame to frame by constant-velocity prediction
+    (:func:`ropemocap_addon.core.linking.link_points`, the same linking the importer uses).
+    `jump` in file units: the farthest a marker moves in one frame."""
+    fragment_ids = session.fragment_ids
     n = 0 if fragment_ids is None else len(fragment_ids)
-    if n and np.count_nonzero(fragment_ids >= 0) >= 0.5 * n:
-        return from_fragment_ids(points, offsets, fragment_ids, jump)
-    return from_links(points, offsets, jump)
+    if not (n and np.count_nonzero(fragment_ids >= 0) >= 0.5 * n):
+        from ..linking import link_points
+
+        fragment_ids = link_points(session, max_step=jump)
+        source = "linked"
+    else:
+        source = "fragment-ids"
+    tl = from_fragment_ids(session.points, session.offsets, fragment_ids, jump)
+    tl.source = source
+    return tl
