@@ -6,6 +6,8 @@ a Vicon capture (:mod:`.hybrid`), seen through a simulated passive optical
 system (:mod:`.corruption`). Entry points:
 
 - ``generate(scenario, seed=0, fps=120.0, seconds=None, units="mm", corruption=None) -> (Session, Truth)``
+- ``simulate_scene(scenario, seed=0, fps=120.0, seconds=None) -> (Scene, RopeRun, fps)``: the clean
+  take before corruption (metres, Y up), e.g. to corrupt it several ways with ``generate.package``
 - ``write_bvh(skeleton_motion, path, units="m")`` for ``truth.skeleton``
 - ``Truth.load(path)`` for a saved ``.truth.npz``
 """
