@@ -153,13 +153,30 @@ class BuildError(CommandError):
     exit_code = 1
 
 
+_registered_here = False  # True once this process registered the add-on for `build`
+
+
 def _ensure_registered():
+    global _registered_here
     import bpy
 
     if not hasattr(bpy.types.Scene, "ropemocap"):
         from . import registration
 
         registration.register()
+        _registered_here = True
+
+
+def _release_registration():
+    """Unregister what _ensure_registered registered. Blender 4.2's module
+    segfaults at interpreter exit while Python classes are still registered,
+    which would turn exit code 0 or 1 into -11; unregistering first avoids it."""
+    global _registered_here
+    if _registered_here:
+        from . import registration
+
+        registration.unregister()
+        _registered_here = False
 
 
 def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
@@ -435,9 +452,7 @@ def run(args) -> int:
         if args.summary_json:
             failed = TakeSummary(take=source.stem, status=f"failed: {exc}")
             Path(args.summary_json).write_text(json.dumps(asdict(failed)), encoding="utf-8")
-        if _teardown_crashes():
-            print(f"ropemocap build: {exc}", file=sys.stderr)
-            _skip_teardown_on_bpy_4_2(BuildError.exit_code)
+        _release_registration()
         raise BuildError(str(exc)) from None
     if args.summary_json:
         Path(args.summary_json).write_text(json.dumps(asdict(summary)), encoding="utf-8")
@@ -445,25 +460,6 @@ def run(args) -> int:
           f"{summary.invented_percent}% invented"
           + (f", skeleton residual {summary.residual_mm} mm" if summary.residual_mm is not None else "")
           + (f"; preview {summary.sheet}" if summary.sheet else "") + f" ({summary.seconds:.1f} s)")
-    _skip_teardown_on_bpy_4_2()
+    _release_registration()
     return 0
 
-
-def _teardown_crashes() -> bool:
-    """True in `python -m ropemocap_addon build` (or tools/blender_build.py) on the bpy 4.2 module:
-    its teardown crashes (SIGSEGV) at interpreter exit once the add-on's scene properties are
-    registered, which would turn exit code 0 or 1 into -11."""
-    import bpy
-
-    main = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
-    return (not bpy.app.binary_path and bpy.app.version < (4, 3, 0) and main is not None
-            and main.name in ("__main__.py", "blender_build.py"))
-
-
-def _skip_teardown_on_bpy_4_2(code: int = 0):
-    """Everything is saved and reported: end the process now where the teardown would crash."""
-    if not _teardown_crashes():
-        return
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)

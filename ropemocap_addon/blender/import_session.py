@@ -30,7 +30,7 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..core import linking, units
 from ..core.session import UNIT_TO_METRES, ReadError, Session
-from . import empties, marker_slots, session_store, tags, timeline
+from . import empties, marker_slots, properties, session_store, tags, timeline
 
 FILE_EXTENSIONS = (".csv", ".c3d", ".tsv")
 
@@ -137,7 +137,7 @@ def build_take(context, session: Session, take_name: str, *, units_override="FIL
     scene.frame_current = now  # (no frame_set: see below)
     props = scene.ropemocap
     props.take = take
-    props.clear_selection()
+    properties.clear_selection(props)
     # No scene.frame_set() here: on a long take the first evaluation of thousands of empties
     # costs seconds; each empty's rest state is already this frame's (animated_empty).
     return take

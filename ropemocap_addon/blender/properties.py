@@ -27,8 +27,37 @@ def _is_take(_self, collection):
 
 def _take_changed(self, _context):
     # the picked markers and the results list belong to one take
-    self.clear_selection()
-    self.clear_results()
+    clear_selection(self)
+    clear_results(self)
+
+
+# These are module functions, not methods of the PropertyGroup: Blender 4.2
+# segfaults at interpreter exit once a registered PropertyGroup class has
+# methods of its own (seen with the 4.2.23 module; 4.5 and 5.0 are fine).
+def clear_selection(props):
+    """Forget the picked rope markers of `props` (a ROPEMOCAP_PG_scene)."""
+    props.rope_markers.clear()
+
+
+def clear_results(props):
+    """Forget the last tracking run's results shown in the panel."""
+    props.results.clear()
+    props.results_index = 0
+    props.tracked_frames = 0
+    props.invented_percent = 0.0
+    props.longest_gap = 0
+    props.character_count = 0
+    props.noise_points = 0
+    props.last_report = ""
+
+
+# Blender 4.2 segfaults at interpreter exit once a PropertyGroup holds a
+# PointerProperty with a Python poll or update callback (seen with the 4.2.23
+# module; 4.5 and 5.0 are fine). On 4.2 the picker therefore lists every
+# collection and picking another take does not clear the stored markers and
+# results; Track Rope still checks that the take is a take and that every
+# stored marker exists at the init frame ("set the rope markers again").
+_TAKE_CALLBACKS = {"poll": _is_take, "update": _take_changed} if bpy.app.version >= (4, 3, 0) else {}
 
 
 class ROPEMOCAP_PG_rope_marker(bpy.types.PropertyGroup):
@@ -58,8 +87,9 @@ class ROPEMOCAP_PG_scene(bpy.types.PropertyGroup):
 
     # --- 1. the take ---------------------------------------------------------
     take: PointerProperty(
-        type=bpy.types.Collection, poll=_is_take, name="Take", update=_take_changed,
-        description="The imported capture take (its collection of marker empties) to work on")
+        type=bpy.types.Collection, name="Take",
+        description="The imported capture take (its collection of marker empties) to work on",
+        **_TAKE_CALLBACKS)
 
     # --- 2. the rope selection ----------------------------------------------
     selection_mode: EnumProperty(
@@ -135,18 +165,6 @@ class ROPEMOCAP_PG_scene(bpy.types.PropertyGroup):
     noise_points: IntProperty(name="Noise Points", description="Points that were neither rope nor character")
     last_report: StringProperty(name="Last Run", description="What the last Track Rope did")
 
-    def clear_selection(self):
-        self.rope_markers.clear()
-
-    def clear_results(self):
-        self.results.clear()
-        self.results_index = 0
-        self.tracked_frames = 0
-        self.invented_percent = 0.0
-        self.longest_gap = 0
-        self.character_count = 0
-        self.noise_points = 0
-        self.last_report = ""
 
 
 classes = (ROPEMOCAP_PG_rope_marker, ROPEMOCAP_PG_trace_result, ROPEMOCAP_PG_scene)

@@ -20,7 +20,7 @@ from bpy.props import BoolProperty, EnumProperty
 from ..core.errors import CommandError
 from ..core.tracker import chain
 from ..core.tracker.api import INVENTED, RopeSelection, TrackParams
-from . import anim_keys, build_character, build_rope, marker_slots, session_store, tags, timeline
+from . import anim_keys, build_character, build_rope, marker_slots, properties, session_store, tags, timeline
 from .import_session import to_blender
 
 MIN_ROPE_MARKERS = 3
@@ -342,7 +342,7 @@ def finish(context, job: TrackJob) -> str:
         tags.remove_owned(build_character.ROLES, take)
     _markers_in_trace_order(props, job.session, result)
     percent, longest = build_rope.trace_stats(result)
-    props.clear_results()
+    properties.clear_results(props)
     for j, ob in enumerate(_trace_objects(take)):
         item = props.results.add()
         item.name = ob.name
