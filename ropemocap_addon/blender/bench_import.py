@@ -193,4 +193,5 @@ def run(args):
                       f"opened in {t_load:.1f} s); {zsize / 1e6:.0f} MB compressed (saved in {t_zsave:.1f} s)")
     print(f"keyframe_insert for the whole take at the slice's per-key rate: about "
           f"{t_insert_slice / keys_slice * session.n_points * 3 / 60:.0f} min")
+    bpy.ops.wm.read_homefile(use_empty=True)  # free the big scene before the process exits
     return 0

@@ -14,7 +14,8 @@ from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
 
 def _record(errors, method="m"):
     length = 0 if errors is None else len(errors)
-    return accuracy.GapRecord(session="s", method=method, n_markers=1, length=length, marker=0, start_frame=0,
+    return accuracy.GapRecord(session="s", method=method, n_markers=1, length=length, marker=0, first_marker=0,
+                              start_frame=0,
                               errors_mm=errors, lost=accuracy.is_lost(errors))
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ropemocap_addon.core import cli
-from ropemocap_addon.core.bench import accuracy
+from ropemocap_addon.core.bench import accuracy, report
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED, TrackResult
 
 SAMPLE = accuracy.SAMPLE_DIR / "vicon_hybrid.csv"
@@ -70,8 +70,8 @@ def test_a_tracker_7_mm_off_scores_7_mm_on_every_gap(monkeypatch):
         assert s.all_within_pct == 100.0
         assert s.trace_marker == tuple(range(truth.rope.shape[1]))[::-1]
     # the baselines filled the very same gaps
-    keys = {m: sorted((r.start_frame, r.marker, r.length) for r in res.records if r.method == m)
-            for m in accuracy.METHODS}
+    keys = {m: sorted(report.gap_key(r) for r in res.records if r.method == m) for m in accuracy.METHODS}
+    assert len(set(keys["linear"])) == len(keys["linear"])  # every marker-gap once
     assert all(k == keys["linear"] for k in keys.values())
     assert all(r.edge_mm is None for r in res.records if r.method in accuracy.BASELINES)
 

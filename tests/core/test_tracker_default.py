@@ -222,3 +222,39 @@ def test_auto_detection_finds_the_hanging_rope_and_refuses_clutter():
     s2 = session_of(dense[:, 10:])
     with pytest.raises(TrackError, match="automatic detection"):
         track(s2, RopeSelection(kind="auto"), 0)
+
+
+def test_trace_comes_back_after_riding_a_short_ghost():
+    # Marker 5 vanishes at frame 118; at 120 a ghost appears 5 mm from where it was going, and the
+    # marker itself comes back at 121 (a new fragment) while the trace still rides the ghost. The
+    # ghost lasts 3 frames: the true fragment, seen beside it, must not be gated out afterwards.
+    dense = rope_take()
+    ghost = np.full((len(dense), 1, 3), np.nan)
+    ghost[120:123, 0] = dense[120:123, 5] + np.array([0.005, 0.0, 0.0])
+    dense[118:121, 5] = np.nan
+    dense = np.concatenate([dense, ghost], axis=1)
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 20)
+    col = truth_marker(s, dense)
+    obs5 = r.rope_status[:, 5] == OBSERVED
+    assert obs5[123:].all()
+    np.testing.assert_array_equal(col[r.rope_point_index[123:, 5]], 5)
+    wrong = obs5 & (col[np.maximum(r.rope_point_index[:, 5], 0)] != 5)
+    assert wrong.sum() <= 3  # at most the ghost's own frames
+
+
+def test_equally_high_ends_take_the_larger_x_as_trace_zero():
+    from ropemocap_addon.core.tracker.chain import orient_high_end_first
+
+    pts = np.array([[-1.0, 1.00, 0.0], [0.0, 0.5, 0.0], [1.0, 1.01, 0.0]])
+    order = np.arange(3)
+    # within the 2 cm tie: the end with the larger X (index 2) first, whichever way the order came in
+    np.testing.assert_array_equal(orient_high_end_first(order, pts, 1, tie=0.02), [2, 1, 0])
+    np.testing.assert_array_equal(orient_high_end_first(order[::-1], pts, 1, tie=0.02), [2, 1, 0])
+    # beyond it: the higher end first
+    high = pts.copy()
+    high[0, 1] = 1.05
+    np.testing.assert_array_equal(orient_high_end_first(order[::-1], high, 1, tie=0.02), [0, 1, 2])
+    # Z up: the first horizontal axis is still X
+    z_up = pts[:, [0, 2, 1]]
+    np.testing.assert_array_equal(orient_high_end_first(order, z_up, 2, tie=0.02), [2, 1, 0])

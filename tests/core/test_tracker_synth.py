@@ -73,3 +73,77 @@ def test_hook_pickup_online_and_offline():
     assert np.all(r.point_trace[body] < 0)
     n_tracks = r.point_track.max() + 1
     assert n_tracks <= 2 * truth.character.shape[1]
+
+
+# --- the physical scenarios' hard moments (scored with the tracker's own trace order, no tie leeway) ----
+
+
+def labelling(session, truth, result):
+    """Per trace j = true rope marker j: (observed samples on the right trace, recall of visible rope
+    samples, share of taken points that are not rope, longest run of frames a marker is seen but its
+    trace invented)."""
+    f, r = result.rope_status.shape
+    obs = result.rope_status == 0
+    pi = np.maximum(result.rope_point_index, 0)
+    right = obs & (truth.point_kind[pi] == 0) & (truth.point_marker[pi] == np.arange(r)[None])
+    rope_pts = truth.point_kind == 0
+    visible = np.zeros((f, r), dtype=bool)
+    visible[session.point_frame_index[rope_pts], truth.point_marker[rope_pts]] = True
+    taken = result.point_trace >= 0
+    false_rope = np.count_nonzero(taken & ~rope_pts) / max(1, np.count_nonzero(taken))
+    longest = 0
+    for j in range(r):
+        run = 0
+        for missed in (visible[:, j] & ~obs[:, j]).tolist():
+            run = run + 1 if missed else 0
+            longest = max(longest, run)
+    return right.sum() / max(1, obs.sum()), right.sum() / visible.sum(), false_rope, longest
+
+
+def _track_scenario(name, seed, seconds):
+    session, truth = synth.generate(name, seed=seed, seconds=seconds)
+    result = track(session, RopeSelection(kind="ids", names=truth.rope_names_at_idle), truth.idle_frame)
+    assert result.n_traces == len(truth.rope_names_at_idle)
+    return labelling(session, truth, result)
+
+
+def test_ribbon_swing_hand_beside_the_rope_end_is_not_rope():
+    # The sample session: the hand's markers reappear with the rope end after each occlusion at the
+    # handle; before the end swap / revert fixes 2.6 ‰ of the rope's points were hand markers and the
+    # end stayed invented for 139 frames while seen.
+    right, recall, false_rope, longest = _track_scenario("ribbon_swing", 0, 14.0)
+    assert right >= 0.999
+    assert recall >= 0.998
+    assert false_rope <= 0.002
+    assert longest <= 15
+
+
+def test_whip_end_rides_no_hand():
+    # seed 2: the whip's end took a hand marker for 200 frames (false rope 0.31 %) before the fixes
+    right, recall, false_rope, longest = _track_scenario("whip", 2, 12.0)
+    assert right >= 0.998
+    assert recall >= 0.995
+    assert false_rope <= 0.002
+    assert longest <= 15
+
+
+def test_jump_rope_trace_reacquired_after_a_ghost():
+    # seed 1: a trace took a ghost next to its marker; its true fragment, seen together with the
+    # ghost, was then gated out for the rest of the take (a 1081-frame gap while seen, recall 0.91)
+    right, recall, false_rope, longest = _track_scenario("jump_rope", 1, 12.0)
+    assert right >= 0.999
+    assert recall >= 0.995
+    assert false_rope <= 0.002
+    assert longest <= 30
+
+
+def test_equally_high_ends_trace_zero_rule():
+    # jump rope at idle: both handles at one height; trace 0 must be the end with the larger X (the
+    # documented tie rule), which is also the generator's marker 0 here
+    session, truth = synth.generate("jump_rope", seed=0, seconds=2.0)
+    k0 = session.frame_index(truth.idle_frame)
+    assert abs(truth.rope[k0, 0, 1] - truth.rope[k0, -1, 1]) * session.metres_per_unit < 0.02
+    assert truth.rope[k0, 0, 0] > truth.rope[k0, -1, 0]
+    result = track(session, RopeSelection(kind="ids", names=truth.rope_names_at_idle), truth.idle_frame)
+    err0 = np.linalg.norm(result.rope[k0, 0] - truth.rope[k0, 0]) * session.metres_per_unit
+    assert err0 < 0.01

@@ -78,6 +78,8 @@ class GapRecord:
     n_markers: int
     length: int
     marker: int
+    #: first rope marker of the held-back block (marker is one of first_marker .. first_marker + n_markers - 1)
+    first_marker: int
     #: file frame number of the first held-back frame
     start_frame: int
     #: (n,) float64 error per held-back frame in mm; None when the method gave no position
@@ -259,6 +261,7 @@ def run_session(name: str, session: Session, truth, lengths, markers_held, per_c
                 err = gap_errors_mm(est, truth.rope[g.start:g.stop, j], mm)
                 result.records.append(GapRecord(
                     session=name, method=m, n_markers=g.n_markers, length=g.length, marker=j,
+                    first_marker=g.first_marker,
                     start_frame=int(session.frame_numbers[g.start]), errors_mm=err, lost=is_lost(err),
                     edge_mm=edges.get((m, g, j))))
 

@@ -32,6 +32,11 @@ def _select(results, method=None, n_markers=None, length=None, session=None):
             and (length is None or r.length == length)]
 
 
+def gap_key(r) -> tuple:
+    """What identifies one held-back marker-gap across methods."""
+    return (r.start_frame, r.length, r.n_markers, r.first_marker, r.marker)
+
+
 def _fmt(x: float, digits: int = 1) -> str:
     return "–" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
@@ -99,9 +104,8 @@ def diagnosis_table(results, trackers) -> list[str]:
             clean = [r for r in recs if r.edge_mm is not None and r.edge_mm[0] <= EDGE_OFF_MM
                      and r.edge_mm[1] <= EDGE_OFF_MM]
             n = len(recs)
-            keys = {(r.start_frame, r.marker, r.n_markers, r.length) for r in clean}
-            donor = [r for r in res.records if r.method == "pattern"
-                     and (r.start_frame, r.marker, r.n_markers, r.length) in keys]
+            keys = {gap_key(r) for r in clean}
+            donor = [r for r in res.records if r.method == "pattern" and gap_key(r) in keys]
             lines.append(f"| {res.name} | {m} | {len(recs)} | {100.0 * off_before / n:.0f} % | "
                          f"{100.0 * off_after / n:.0f} % | {cell(_summary(recs))} | "
                          f"{cell(_summary(clean))} (×{len(clean)}) | {cell(_summary(donor))} |")
@@ -181,7 +185,7 @@ def check_targets(results, ours, methods, lengths, markers_held) -> list[tuple[s
 
 def markdown(results, methods, lengths, markers_held, ours, command, per_case) -> str:
     """The whole report: protocol, targets, pooled and per-session tables, labelling, notes."""
-    n_gaps = sum(len({(r.start_frame, r.marker, r.n_markers, r.length) for r in res.records}) for res in results)
+    n_gaps = sum(len({gap_key(r) for r in res.records}) for res in results)
     runs = sum(res.runs for res in results)
     lines = [
         "# Accuracy benchmark: gap repair and labelling against ground truth",
@@ -243,14 +247,14 @@ def write_gap_csv(results, path) -> None:
     the error at the frames just before and after the gap (mm)."""
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["session", "method", "markers_held", "gap_frames", "marker", "start_frame", "mean_mm", "max_mm",
-                    "lost", "before_mm", "after_mm"])
+        w.writerow(["session", "method", "markers_held", "gap_frames", "first_marker", "marker", "start_frame",
+                    "mean_mm", "max_mm", "lost", "before_mm", "after_mm"])
         for res in results:
             for r in res.records:
                 e = r.errors_mm
                 ok = e is not None and np.all(np.isfinite(e))
                 edge = [f"{x:.3f}" for x in r.edge_mm] if r.edge_mm is not None else ["", ""]
-                w.writerow([r.session, r.method, r.n_markers, r.length, r.marker, r.start_frame,
+                w.writerow([r.session, r.method, r.n_markers, r.length, r.first_marker, r.marker, r.start_frame,
                             f"{e.mean():.3f}" if ok else "", f"{e.max():.3f}" if ok else "", int(r.lost), *edge])
 
 

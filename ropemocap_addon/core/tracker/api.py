@@ -50,7 +50,8 @@ class TrackResult:
     #: (F,) int64, the session's frame numbers.
     frame_numbers: np.ndarray
     #: (F, R, 3) float32, each trace's position per frame in file units/axes,
-    #: observed or invented. Trace 0..R-1 in rope order (trace 0 = higher end at init).
+    #: observed or invented. Trace 0..R-1 in rope order (trace 0 = higher end at init;
+    #: ends within 2 cm of one height: the one with the larger first horizontal coordinate).
     rope: np.ndarray
     #: (F, R) uint8, OBSERVED or INVENTED.
     rope_status: np.ndarray

@@ -119,8 +119,30 @@ def two_opt(order: np.ndarray, dist: np.ndarray, max_rounds: int = 50) -> np.nda
     return order
 
 
-def orient_high_end_first(order: np.ndarray, points: np.ndarray, up_index: int) -> np.ndarray:
-    """Reverse `order` unless its first end is at least as high (on the up axis) as its last."""
-    if len(order) > 1 and points[order[-1], up_index] > points[order[0], up_index]:
+def orient_high_end_first(order: np.ndarray, points: np.ndarray, up_index: int, tie: float = 0.0) -> np.ndarray:
+    """Reverse `order` unless its first end is the higher one (on the up axis) of points (R, 3).
+
+    When the two ends' heights differ by at most `tie` (file units; a jump rope held in two hands,
+    a rope laid out on the floor), height cannot tell them apart and a secondary rule makes the
+    choice deterministic: trace 0 is the end with the LARGER coordinate along the first horizontal
+    file axis (X, or Y when X is up). With tie = 0 an exact tie keeps `order` as it is.
+    """
+    if len(order) < 2:
+        return order
+    first, last = points[order[0]], points[order[-1]]
+    dh = float(last[up_index] - first[up_index])
+    if tie > 0 and abs(dh) <= tie:
+        h = first_horizontal_axis(up_index)
+        return order[::-1].copy() if last[h] > first[h] else order
+    if dh > 0:
         return order[::-1].copy()
     return order
+
+
+#: ends whose heights differ by less than this (m) are "equally high" for the trace-0 rule
+END_TIE_M = 0.02
+
+
+def first_horizontal_axis(up_index: int) -> int:
+    """The lowest-numbered file axis that is not the up axis (X for Y-up and Z-up files)."""
+    return 1 if up_index == 0 else 0

@@ -31,8 +31,22 @@ How a pass works (forward; the backward pass is the same with time reversed):
   one-to-one, greedily by cost = distance/radius + relative spacing error
   (stretch fully, compression and folding a little).
 * Rope ends next to hand markers: when the end trace took a hand marker during
-  an occlusion, the true end comes back beside it; of the two, the one that
-  keeps the rest spacing to the neighbour is the end (:meth:`_end_swap`).
+  an occlusion (or when the hand's and the end's fragments begin together), the
+  true end comes back beside it; of the two, the one that keeps the rest spacing
+  to the neighbour is the end, or, for a hand rigidly beside the handle (which
+  keeps the spacing too), the one nearer where the end is carried in the local
+  frame of its three nearest markers from its last trusted sight
+  (:meth:`_end_swap`). Fragments that existed at that last trusted sight are
+  other markers and never candidates.
+* Which of two traces breaking the rest spacing lets go (:meth:`_suspect`): the
+  one that does not keep the spacing to its other riding neighbour (a rope end
+  has none: it goes when the inner one is consistent), else the more recent claim.
+* Offline, a claim found wrong is undone (:meth:`revert`): a tracklet is one
+  marker throughout, so its samples from the claim on become invented and the
+  trace predicts again from its last trusted sight. A tracklet taken at frame k
+  that began while the trace was invented fills the trace back to where it began
+  (:meth:`_backfill`). Gate (c) below looks past a short fragment (a ghost) the
+  trace rode last, to its sight before it.
 * Merged markers (two rope markers seen as one point): the point goes to one
   trace, the other is invented (never two traces on one point).
 * A trace that finds nothing is invented at its prediction (pulled back within
@@ -47,7 +61,7 @@ import numpy as np
 from .api import INVENTED, OBSERVED
 from .assign import greedy_assign
 from .errors import Cancelled
-from .geometry import chain_frame
+from .geometry import chain_frame, chain_frames_masked
 from .state import RopeArrays
 
 #: frames handled at once while some trace is free (bounds the candidate arrays)
@@ -60,6 +74,9 @@ FOLD_WEIGHT = 0.25
 END_LOCAL_GROWTH = 0.1
 #: a new fragment beside a rope end is compared with the ridden one over this long
 END_SWAP_SECONDS = 0.1
+#: ... and, when the ridden one was taken after a gap or just begun, already switches to it when the
+#: ridden one's mean spacing error is over this fraction of the spacing tolerance (else half of it)
+FRESH_SPACING_FLOOR = 0.2
 
 
 class DefaultPass:
@@ -99,11 +116,43 @@ class DefaultPass:
             return tl.order[s + k - f: s + n]
         return tl.order[s: s + k - f + 1]
 
-    def claim(self, j: int, t: int, k: int, step: int):
+    def claim(self, j: int, t: int, k: int, step: int, prev_obs: int | None = None):
+        """Trace j rides tracklet t from frame k on; prev_obs = j's last observed frame before k
+        (its last trusted sight, should this claim turn out wrong)."""
         self.a.point_trace[self._suffix(t, k, step)] = j
         self.cur[j] = t
         self.claim_k[j] = k
         self.end[j] = self.tl.last[t] if step > 0 else self.tl.first[t]
+        self.claim_prev[j] = k if prev_obs is None else prev_obs
+        if prev_obs is not None:
+            self._backfill(j, t, k, step, prev_obs)
+
+    def _backfill(self, j: int, t: int, k: int, step: int, prev_obs: int):
+        """Offline: a tracklet taken at frame k that began while trace j was invented (after its
+        last sight prev_obs) was the same marker before k: its earlier, untaken points become j's
+        observations (the stretch next to k; a fragment that begins inside a gap is found only
+        once the prediction reaches it, and one that began beside a hand only after the end swap)."""
+        tl, a = self.tl, self.a
+        if self.res.online:
+            return
+        if step > 0:
+            lo = max(int(tl.first[t]), prev_obs + 1)
+            frames = np.arange(k - 1, lo - 1, -1)  # from k backwards in time
+        else:
+            hi = min(int(tl.last[t]), prev_obs - 1)
+            frames = np.arange(k + 1, hi + 1)
+        if len(frames) == 0:
+            return
+        pts = tl.order[tl.start[t] + frames - tl.first[t]]
+        taken = (a.point_trace[pts] >= 0) | (a.status[frames, j] == OBSERVED)
+        n = int(np.argmax(taken)) if taken.any() else len(frames)
+        if n == 0:
+            return
+        frames, pts = frames[:n], pts[:n]
+        a.pos[frames, j] = self.points[pts]
+        a.status[frames, j] = OBSERVED
+        a.pidx[frames, j] = pts
+        a.point_trace[pts] = j
 
     def release(self, j: int, k: int, step: int):
         t = int(self.cur[j])
@@ -113,10 +162,50 @@ class DefaultPass:
         self.banned[j].add(t)
         self.cur[j] = -1
 
-    def _suspect(self, j: int, i: int, step: int) -> int:
+    def revert(self, j: int, k: int, step: int):
+        """Offline: trace j's samples on its current tracklet from the claim frame to before frame k
+        become invented again, and its last sight is the one before that claim.
+
+        A tracklet is one marker throughout (tracklets.py), so once it breaks the rope's structure
+        (a rest-spacing violation, or a rope end found to ride a hand) it was never this trace's
+        marker: keeping its earlier samples would put a hand on the rope, and predicting from them
+        would steer the search away from the true marker. Gap repair re-estimates those frames.
+        Not in online mode (causal output is never changed afterwards) nor for the init claims.
+        """
+        c = int(self.claim_k[j])
+        if self.res.online or c == self.k0 or (k - c) * step <= 0:
+            return
+        a = self.a
+        lo, hi = (c, k) if step > 0 else (k + 1, c + 1)  # frames [lo, hi) in increasing order
+        mine = a.pidx[lo:hi, j]
+        mine = mine[mine >= 0]
+        a.point_trace[mine[a.point_trace[mine] == j]] = -1
+        a.status[lo:hi, j] = INVENTED
+        a.pidx[lo:hi, j] = -1
+        self.last_obs[j] = self.claim_prev[j]
+
+    def _suspect(self, j: int, i: int, step: int, riding=None, pts=None) -> int:
         """Of the riding traces j < i (next to each other among the riding ones) breaking the rest
-        spacing, the one to let go: the one whose claim is more recent (in the pass direction);
-        ties -> i."""
+        spacing, the one to let go.
+
+        First the rope's structure: with the riding traces' points `pts` (len(riding), 3) at the
+        violation frame, a trace that keeps the spacing to its other riding neighbour (j's below, i's
+        above) stays and the other goes (a rope end has no other neighbour: it goes when the inner one
+        is consistent; a hand marker beside a handle breaks only the end's spacing). Otherwise the one
+        whose claim is more recent (in the pass direction) goes; ties -> i."""
+        if riding is not None and len(riding) > 2:
+            cj, ci = int(np.searchsorted(riding, j)), int(np.searchsorted(riding, i))
+            ok_j = ok_i = None
+            if cj > 0:
+                lim = (self.arc[j] - self.arc[riding[cj - 1]]) * (1.0 + self.res.stretch) + self.tol
+                ok_j = bool(np.sum((pts[cj] - pts[cj - 1]) ** 2) <= lim * lim)
+            if ci < len(riding) - 1:
+                lim = (self.arc[riding[ci + 1]] - self.arc[i]) * (1.0 + self.res.stretch) + self.tol
+                ok_i = bool(np.sum((pts[ci + 1] - pts[ci]) ** 2) <= lim * lim)
+            if ok_j and not ok_i:
+                return i
+            if ok_i and not ok_j:
+                return j
         cj, ci = self.claim_k[j] * step, self.claim_k[i] * step
         return j if cj > ci else i
 
@@ -136,6 +225,7 @@ class DefaultPass:
         a = self.a
         self.cur = np.full(r, -1, dtype=np.int64)
         self.claim_k = np.zeros(r, dtype=np.int64)
+        self.claim_prev = np.full(r, k0, dtype=np.int64)
         self.end = np.zeros(r, dtype=np.int64)
         self.banned = [set() for _ in range(r)]
         self.k0 = k0
@@ -230,14 +320,17 @@ class DefaultPass:
         if swap is not None:
             _, j, t_new = swap
             kb = k + step * n_ok
+            prev = int(self.claim_prev[j])
+            self.revert(j, kb, step)  # the ridden tracklet was the hand
             self.release(j, kb, step)
-            self.claim(j, t_new, kb, step)
+            self.claim(j, t_new, kb, step, prev)
             return kb, False
         if viol_row >= 0:
             kb = k + step * viol_row
             for i in np.flatnonzero(bad[viol_row]).tolist():
-                s = self._suspect(int(riding[i]), int(riding[i + 1]), step)
+                s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts[viol_row])
                 if self.cur[s] >= 0:
+                    self.revert(s, kb, step)
                     self.release(s, kb, step)
             return kb, False
         kb = k + step * (n - 1)
@@ -277,11 +370,16 @@ class DefaultPass:
                 continue
             col = int(np.searchsorted(riding, j))
             col_nb = int(np.searchsorted(riding, nb))
-            # cheap first: while the ridden end keeps its rest spacing, it is the rope end
+            # cheap first: while the ridden end keeps its rest spacing, it is the rope end, unless it was
+            # taken after a gap or as a fragment just begun (a hand marker beside the handle keeps the
+            # spacing too, and reappears together with the end)
             w = min(n_ok, self.swap_window)
             seg = np.take(self.points, pidx[:w, col], axis=0) - np.take(self.points, pidx[:w, col_nb], axis=0)
             err_block = np.abs(np.sqrt(np.einsum("ij,ij->i", seg, seg)) - self.rest[min(j, nb)]).mean()
-            if err_block <= 0.5 * self.tol:
+            t_cur = int(self.cur[j])
+            begun = self.claim_k[j] == (tl.first[t_cur] if step > 0 else tl.last[t_cur])
+            after_gap = (self.claim_k[j] - self.claim_prev[j]) * step > 1 or begun
+            if err_block <= 0.5 * self.tol and not after_gap:
                 continue
             # candidates: fragments starting in the block, and the unclaimed points at its first frame
             o0, o1 = int(self.offsets[k]), int(self.offsets[k + 1])
@@ -291,7 +389,9 @@ class DefaultPass:
             if len(c_t) == 0:
                 continue
             c_pt = tl.order[tl.start[c_t] + c_f - tl.first[c_t]]
-            free_pt = self.a.point_trace[c_pt] < 0
+            # a fragment that existed when the trace was last seen before its current claim is another marker
+            kp = int(self.claim_prev[j])
+            free_pt = (self.a.point_trace[c_pt] < 0) & ~((tl.first[c_t] <= kp) & (kp <= tl.last[c_t]))
             row = (c_f - k) * step
             here = self.points[pidx[row, col]]
             near = free_pt & (np.sqrt(((self.points[c_pt] - here) ** 2).sum(axis=1)) <= 2 * self.gamma)
@@ -302,16 +402,28 @@ class DefaultPass:
                 if key in self.swap_checked:
                     continue
                 self.swap_checked.add(key)
-                err_new, err_cur = self._spacing_errors(j, nb, t_new, f0, step)
-                if (err_new is not None and err_cur > 0.5 * self.tol and err_new < 0.5 * err_cur
-                        and (best is None or r0 < best[0])):
+                err_new, err_cur, loc_new, loc_cur = self._spacing_errors(j, nb, t_new, f0, step)
+                if err_new is None or (best is not None and r0 >= best[0]):
+                    continue
+                # a fresh claim (after a gap, or a fragment just begun) is questioned more readily: of two
+                # fragments that appeared together, the one keeping the spacing better is the end
+                floor = (FRESH_SPACING_FLOOR if after_gap else 0.5) * self.tol
+                by_spacing = (err_cur > floor and err_new < 0.5 * err_cur
+                              and (loc_new is None or loc_new <= loc_cur))
+                by_shape = (loc_new is not None and after_gap and loc_cur > self.tol and loc_new < 0.5 * loc_cur
+                            and err_new <= err_cur + 0.5 * self.tol)
+                if by_spacing or by_shape:
                     best = (r0, j, t_new)
                     break
         return best
 
     def _spacing_errors(self, j, nb, t_new, f0, step):
         """Mean |distance to trace nb − rest| of tracklet t_new and of trace j's ridden tracklet over
-        the frames from f0 where the three tracklets all exist (at most END_SWAP_SECONDS)."""
+        the frames from f0 where the three tracklets all exist (at most END_SWAP_SECONDS), and
+        (None when it cannot be told) the mean distance of each from where the end was carried in the
+        local frame of its three nearest markers since its last trusted sight (the frame before its
+        current claim): a hand marker beside the handle keeps the spacing to the neighbour but not the
+        end's place in the rope's shape."""
         tl = self.tl
         w = self.swap_window
         ts = [t_new, int(self.cur[j]), int(self.cur[nb])]
@@ -322,12 +434,41 @@ class DefaultPass:
             n = min([f0 - int(tl.first[t]) + 1 for t in ts] + [w])
             frames = f0 - np.arange(max(n, 0))
         if len(frames) < 3:
-            return None, None
+            return None, None, None, None
         p = [self.points[tl.order[tl.start[t] + frames - tl.first[t]]].astype(np.float64) for t in ts]
         rest = self.rest[min(j, nb)]
         err_new = np.abs(np.sqrt(((p[0] - p[2]) ** 2).sum(axis=1)) - rest).mean()
         err_cur = np.abs(np.sqrt(((p[1] - p[2]) ** 2).sum(axis=1)) - rest).mean()
-        return float(err_new), float(err_cur)
+        loc = self._local_carry(j, step, frames)
+        if loc is None:
+            return float(err_new), float(err_cur), None, None
+        loc_new = float(np.sqrt(((p[0] - loc) ** 2).sum(axis=1)).mean())
+        loc_cur = float(np.sqrt(((p[1] - loc) ** 2).sum(axis=1)).mean())
+        return float(err_new), float(err_cur), loc_new, loc_cur
+
+    def _local_carry(self, j, step, frames):
+        """(n, 3) end trace j carried from its last trusted sight in the local frame of its three nearest
+        markers that ride tracklets covering `frames` and were seen then, or None."""
+        tl, a = self.tl, self.a
+        kp = int(self.claim_prev[j])
+        if a.status[kp, j] != OBSERVED:
+            return None
+        side = np.arange(j + 1, self.n_traces) if j == 0 else np.arange(j - 1, -1, -1)
+        t_all = self.cur[side]
+        usable = (t_all >= 0) & (a.status[kp, side] == OBSERVED)
+        usable[usable] &= (tl.first[t_all[usable]] <= frames.min()) & (tl.last[t_all[usable]] >= frames.max())
+        chain = side[usable][:3]
+        if len(chain) < 3:
+            return None
+        t = self.cur[chain]
+        now = self.points[tl.order[tl.start[t][None, :] + frames[:, None] - tl.first[t][None, :]]].astype(np.float64)
+        then = a.pos[kp, chain].astype(np.float64)
+        m_then, ok_then = chain_frames_masked(then[None])
+        m_now, ok_now = chain_frames_masked(now)
+        if not ok_then[0] or not ok_now.all():
+            return None
+        rel = m_then[0] @ (a.pos[kp, j].astype(np.float64) - then[0])
+        return now[:, 0] + np.einsum("nij,i->nj", m_now, rel)
 
     def _fill(self, k, step, n_ok, riding, pidx, pts, free, geom):
         """Write rows 0..n_ok-1 of a block: riding observed, free invented."""
@@ -361,8 +502,9 @@ class DefaultPass:
                 bad = np.einsum("ij,ij->i", dd, dd) > self._pair_limits(riding) ** 2
                 if bad.any():
                     for i in np.flatnonzero(bad).tolist():
-                        s = self._suspect(int(riding[i]), int(riding[i + 1]), step)
+                        s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts)
                         if self.cur[s] >= 0:
+                            self.revert(s, k, step)
                             self.release(s, k, step)
                     keep = self.cur[riding] >= 0
                     riding, pidx, pts = riding[keep], pidx[keep], pts[keep]
@@ -389,10 +531,12 @@ class DefaultPass:
             if took.any():
                 fj = free[took]
                 pidx_new = cidx[got[took]]
+                prev_obs = self.last_obs[fj].copy()
                 a.observe(k, fj, pidx_new, self.points[pidx_new])
                 self.last_obs[fj] = k
-                for j, tt in zip(fj.tolist(), self.tl.point_tracklet[pidx_new].tolist(), strict=True):
-                    self.claim(j, int(tt), k, step)
+                for j, tt, pk in zip(fj.tolist(), self.tl.point_tracklet[pidx_new].tolist(), prev_obs.tolist(),
+                                     strict=True):
+                    self.claim(j, int(tt), k, step, int(pk))
             if (~took).any():
                 inv = self._pull_back(geom["pred"], geom, slice(0, 1))[0]
                 a.invent(k, free[~took], inv[~took])
@@ -532,9 +676,13 @@ class DefaultPass:
         # further observed neighbours: prefer a rope that is not folded back on itself (keeps the order)
         err += FOLD_WEIGHT * np.where((has_l & ~adj_l)[:, None], np.maximum(0.0, 1.0 - to_l / dl[:, None]), 0.0)
         err += FOLD_WEIGHT * np.where((has_r & ~adj_r)[:, None], np.maximum(0.0, 1.0 - to_r / dr[:, None]), 0.0)
-        # a tracklet seen together with the trace's last point is another marker
+        # a tracklet seen together with the trace's last point is another marker, unless that point was
+        # a short fragment (a ghost, or a marker seen for a moment): then its sight before counts
         ct = self.tl.point_tracklet[cidx]
         lk = geom["lk"]
+        last_pt = self.a.pidx[lk, free]
+        short = (last_pt >= 0) & (self.tl.length[self.tl.point_tracklet[np.maximum(last_pt, 0)]] < self.swap_window)
+        lk = np.where(short & (self.claim_prev[free] != self.k0), self.claim_prev[free], lk)
         ok &= ~((self.tl.first[ct][None, :] <= lk[:, None]) & (lk[:, None] <= self.tl.last[ct][None, :]))
         for i, j in enumerate(free.tolist()):
             if self.banned[j]:

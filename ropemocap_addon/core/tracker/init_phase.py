@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .assign import greedy_assign
-from .chain import chain_order, orient_high_end_first
+from .chain import END_TIE_M, chain_order, orient_high_end_first
 from .errors import TrackError
 
 MIN_MARKERS = 3
@@ -78,6 +78,9 @@ def initialise(session, init_points: np.ndarray, k0: int, res, tracklets=None) -
       (`tracklets`) reach a frame within EXTENDED_SECONDS where the rope is more stretched out
       (longest shortest-path through the markers); the order is taken there, where markers lying
       in a heap at the init frame have separated.
+    * trace 0: the higher end on the file's up axis; when the ends are within END_TIE_M (2 cm) of
+      one height (a jump rope in two hands, a rope laid out on the floor), the end with the larger
+      coordinate along the first horizontal file axis (see chain.orient_high_end_first).
     * rest spacing: markers are taped at a regular interval, so a segment whose init chord is
       shorter than the median chord is taken as bent, and gets the median (a chord is never
       longer than the rope between two markers, so longer ones are kept as measured).
@@ -105,7 +108,7 @@ def initialise(session, init_points: np.ndarray, k0: int, res, tracklets=None) -
         if later is not None:
             order = chain_order(later)
             notes.append("init: rope order taken at a later frame where the rope is more stretched out")
-    order = orient_high_end_first(order, average, session.up_index)
+    order = orient_high_end_first(order, average, session.up_index, END_TIE_M / session.metres_per_unit)
     idx, pos, init_points, average = idx[:, order], pos[:, order], init_points[order], average[order]
     both = (idx[:, :-1] >= 0) & (idx[:, 1:] >= 0)
     seg = np.sqrt(((pos[:, 1:] - pos[:, :-1]) ** 2).sum(axis=2))
@@ -190,7 +193,7 @@ def reorder_by_probe(session, tracklets, init: InitResult, res, k0: int, arrays)
             best_len, best_order, best_pts = length, o, pts[i]
     if best_order is None or np.array_equal(best_order, ident) or np.array_equal(best_order, ident[::-1]):
         return init
-    order = orient_high_end_first(best_order, init.average, session.up_index)
+    order = orient_high_end_first(best_order, init.average, session.up_index, END_TIE_M / session.metres_per_unit)
     chords = np.sqrt(((best_pts[order[1:]] - best_pts[order[:-1]]) ** 2).sum(axis=1))
     old_rest = np.sqrt(((init.average[order[1:]] - init.average[order[:-1]]) ** 2).sum(axis=1))
     rest = np.maximum(chords, old_rest)
