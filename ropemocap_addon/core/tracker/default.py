@@ -77,6 +77,8 @@ END_SWAP_SECONDS = 0.1
 #: ... and, when the ridden one was taken after a gap or just begun, already switches to it when the
 #: ridden one's mean spacing error is over this fraction of the spacing tolerance (else half of it)
 FRESH_SPACING_FLOOR = 0.2
+#: ... by fragments that began within this long of the claim (the hand and the end reappear together)
+FRESH_SECONDS = 0.25
 
 
 class DefaultPass:
@@ -105,6 +107,7 @@ class DefaultPass:
         self.by_last = np.argsort(tracklets.last, kind="stable")
         self.last_sorted = tracklets.last[self.by_last]
         self.swap_window = max(3, round(END_SWAP_SECONDS * res.fps))
+        self.fresh_frames = max(3, round(FRESH_SECONDS * res.fps))
 
     # --- claims ------------------------------------------------------------------------
 
@@ -395,22 +398,38 @@ class DefaultPass:
             row = (c_f - k) * step
             here = self.points[pidx[row, col]]
             near = free_pt & (np.sqrt(((self.points[c_pt] - here) ** 2).sum(axis=1)) <= 2 * self.gamma)
-            for t_new, f0, r0 in zip(c_t[near].tolist(), c_f[near].tolist(), row[near].tolist(), strict=True):
+            # a fresh claim is questioned only by fragments that began about when it was made
+            begin = tl.first[c_t] if step > 0 else tl.last[c_t]
+            fresh_c = after_gap & (np.abs(begin - self.claim_k[j]) <= self.fresh_frames)
+            if err_block <= 0.5 * self.tol:
+                near &= fresh_c
+            for t_new, f0, r0, fresh in zip(c_t[near].tolist(), c_f[near].tolist(), row[near].tolist(),
+                                            fresh_c[near].tolist(), strict=True):
                 if t_new in self.banned[j] or t_new == self.cur[j]:
                     continue
                 key = (j, int(self.cur[j]), t_new, f0 // self.swap_window)  # re-check once per window
                 if key in self.swap_checked:
                     continue
                 self.swap_checked.add(key)
-                err_new, err_cur, loc_new, loc_cur = self._spacing_errors(j, nb, t_new, f0, step)
-                if err_new is None or (best is not None and r0 >= best[0]):
+                if best is not None and r0 >= best[0]:
                     continue
+                spacing = self._spacing_errors(j, nb, t_new, f0, step)
+                if spacing is None:
+                    continue
+                err_new, err_cur, frames, p_new, p_cur = spacing
                 # a fresh claim (after a gap, or a fragment just begun) is questioned more readily: of two
                 # fragments that appeared together, the one keeping the spacing better is the end
-                floor = (FRESH_SPACING_FLOOR if after_gap else 0.5) * self.tol
-                by_spacing = (err_cur > floor and err_new < 0.5 * err_cur
-                              and (loc_new is None or loc_new <= loc_cur))
-                by_shape = (loc_new is not None and after_gap and loc_cur > self.tol and loc_new < 0.5 * loc_cur
+                floor = (FRESH_SPACING_FLOOR if fresh else 0.5) * self.tol
+                by_spacing = err_cur > floor and err_new < 0.5 * err_cur
+                if not (by_spacing or (fresh and err_new <= err_cur + 0.5 * self.tol)):
+                    continue
+                loc = self._local_carry(j, step, frames)
+                loc_new = loc_cur = None
+                if loc is not None:
+                    loc_new = float(np.sqrt(((p_new - loc) ** 2).sum(axis=1)).mean())
+                    loc_cur = float(np.sqrt(((p_cur - loc) ** 2).sum(axis=1)).mean())
+                by_spacing &= loc_new is None or loc_new <= loc_cur
+                by_shape = (loc_new is not None and fresh and loc_cur > self.tol and loc_new < 0.5 * loc_cur
                             and err_new <= err_cur + 0.5 * self.tol)
                 if by_spacing or by_shape:
                     best = (r0, j, t_new)
@@ -419,11 +438,8 @@ class DefaultPass:
 
     def _spacing_errors(self, j, nb, t_new, f0, step):
         """Mean |distance to trace nb − rest| of tracklet t_new and of trace j's ridden tracklet over
-        the frames from f0 where the three tracklets all exist (at most END_SWAP_SECONDS), and
-        (None when it cannot be told) the mean distance of each from where the end was carried in the
-        local frame of its three nearest markers since its last trusted sight (the frame before its
-        current claim): a hand marker beside the handle keeps the spacing to the neighbour but not the
-        end's place in the rope's shape."""
+        the frames from f0 where the three tracklets all exist (at most END_SWAP_SECONDS) -> (err_new,
+        err_cur, those frames (n,), the two tracklets' points there (n, 3) each), None when under 3 frames."""
         tl = self.tl
         w = self.swap_window
         ts = [t_new, int(self.cur[j]), int(self.cur[nb])]
@@ -434,21 +450,17 @@ class DefaultPass:
             n = min([f0 - int(tl.first[t]) + 1 for t in ts] + [w])
             frames = f0 - np.arange(max(n, 0))
         if len(frames) < 3:
-            return None, None, None, None
+            return None
         p = [self.points[tl.order[tl.start[t] + frames - tl.first[t]]].astype(np.float64) for t in ts]
         rest = self.rest[min(j, nb)]
         err_new = np.abs(np.sqrt(((p[0] - p[2]) ** 2).sum(axis=1)) - rest).mean()
         err_cur = np.abs(np.sqrt(((p[1] - p[2]) ** 2).sum(axis=1)) - rest).mean()
-        loc = self._local_carry(j, step, frames)
-        if loc is None:
-            return float(err_new), float(err_cur), None, None
-        loc_new = float(np.sqrt(((p[0] - loc) ** 2).sum(axis=1)).mean())
-        loc_cur = float(np.sqrt(((p[1] - loc) ** 2).sum(axis=1)).mean())
-        return float(err_new), float(err_cur), loc_new, loc_cur
+        return float(err_new), float(err_cur), frames, p[0], p[1]
 
     def _local_carry(self, j, step, frames):
         """(n, 3) end trace j carried from its last trusted sight in the local frame of its three nearest
-        markers that ride tracklets covering `frames` and were seen then, or None."""
+        markers that ride tracklets covering `frames` and were seen then, or None. A hand marker beside
+        the handle keeps the spacing to the neighbour but not the end's place in the rope's shape."""
         tl, a = self.tl, self.a
         kp = int(self.claim_prev[j])
         if a.status[kp, j] != OBSERVED:
