@@ -63,7 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="capture frame number where the skeleton file's frame 0 lies (BVH: its first frame; "
                              "FBX: time 0); default: found by matching its wrists/hands/feet to the character markers")
     parser.add_argument("--skeleton-scale", type=float, metavar="M",
-                        help="metres per skeleton unit (default: BVH in the capture's own unit; FBX as it states)")
+                        help="metres per skeleton unit (default: BVH guessed from the body size against the character markers; "
+                             "FBX as it states)")
     parser.add_argument("--skeleton-up", choices=("Y", "Z"), default="Y",
                         help="the skeleton file's up axis (default Y, the BVH/FBX convention)")
     parser.add_argument("--no-attach", action="store_true",

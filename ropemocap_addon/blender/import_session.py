@@ -213,6 +213,15 @@ UP_ITEMS = [
 ]
 
 
+#: The import options' sections in the file browser: (panel id, heading, operator properties shown in it).
+IMPORT_OPTION_SECTIONS = (
+    ("ROPEMOCAP_import_transform", "Transform", ("units_override", "global_scale", "up_axis_override")),
+    ("ROPEMOCAP_import_time", "Timing", ("set_scene_fps", "set_frame_range", "start_frame")),
+    ("ROPEMOCAP_import_display", "Markers", ("display_type", "display_size", "marker_empties",
+                                             "include_asset_markers")),
+)
+
+
 class ROPEMOCAP_OT_import_session(bpy.types.Operator, ImportHelper):
     """Import a motion capture take (Motive CSV, C3D, TSV) as animated empties"""
 
@@ -269,25 +278,12 @@ class ROPEMOCAP_OT_import_session(bpy.types.Operator, ImportHelper):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        header, body = layout.panel("ROPEMOCAP_import_transform", default_closed=False)
-        header.label(text="Transform")
-        if body:
-            body.prop(self, "units_override")
-            body.prop(self, "global_scale")
-            body.prop(self, "up_axis_override")
-        header, body = layout.panel("ROPEMOCAP_import_time", default_closed=False)
-        header.label(text="Timing")
-        if body:
-            body.prop(self, "set_scene_fps")
-            body.prop(self, "set_frame_range")
-            body.prop(self, "start_frame")
-        header, body = layout.panel("ROPEMOCAP_import_display", default_closed=False)
-        header.label(text="Markers")
-        if body:
-            body.prop(self, "display_type")
-            body.prop(self, "display_size")
-            body.prop(self, "marker_empties")
-            body.prop(self, "include_asset_markers")
+        for panel_id, heading, names in IMPORT_OPTION_SECTIONS:
+            header, body = layout.panel(panel_id, default_closed=False)
+            header.label(text=heading)
+            if body:
+                for name in names:
+                    body.prop(self, name)
 
     def invoke(self, context, event):
         # A dropped file opens a confirm popup with these options; the menu opens the browser.

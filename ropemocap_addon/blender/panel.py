@@ -9,6 +9,7 @@ from __future__ import annotations
 import bpy
 
 from . import tags
+from .track_ops import MIN_ROPE_MARKERS
 
 
 class ROPEMOCAP_UL_traces(bpy.types.UIList):
@@ -119,7 +120,8 @@ class ROPEMOCAP_PT_track(_RopeMocapPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         props = context.scene.ropemocap
-        ready = tags.is_take(props.take) and (props.selection_mode == "AUTO" or len(props.rope_markers) >= 3)
+        ready = tags.is_take(props.take) and (props.selection_mode == "AUTO"
+                                              or len(props.rope_markers) >= MIN_ROPE_MARKERS)
         row = layout.row()
         row.scale_y = 1.4
         row.enabled = ready

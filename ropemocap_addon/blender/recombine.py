@@ -16,9 +16,14 @@ the skeleton on the capture's clock and in its space:
   over the whole take (:func:`ropemocap_addon.core.align.find_offset`), or
   given by hand.
 * Axes and unit scale: the importers' own axis options (BVH/FBX are Y up by
-  convention) and ``global_scale``; by default a BVH is in the capture's
-  unit (a solver exports in the units it was given), an FBX in the unit it
-  states.
+  convention) and ``global_scale``. A BVH states no unit, and a solver's
+  export unit need not be the capture's (the sample sessions: mm capture,
+  BVH in metres), so by default it is imported once at scale 1 and its
+  unit (m, cm, mm or inch) is the one that makes the skeleton the same size
+  as the character markers (:func:`ropemocap_addon.core.align.guess_unit_scale`);
+  then it is imported again at that scale (Blender's importer drops bones
+  shorter than a millimetre, so scaling the object afterwards is not the
+  same). An FBX is in the unit it states.
 * Residual: the mean distance between each end joint and its matched marker
   (a skin marker sits a few cm from the joint centre, so this is a few cm
   even when aligned) and how much that distance varies over the take (near 0
@@ -84,10 +89,13 @@ class SkeletonAlignment:
     joints: list[str] = field(default_factory=list)  #: end joints used
     matched_markers: list[str] = field(default_factory=list)  #: marker matched to each joint
     margin: float = float("inf")  #: how much worse the best competing offset is (near 1: ambiguous)
+    #: how the length unit was chosen, for the report, e.g. "BVH unit m (guessed ...)"
+    unit_note: str = ""
 
     def message(self) -> str:
         how = "found" if self.automatic else "given"
-        return (f"skeleton {self.armature.name}: {self.skeleton_fps:g} fps resampled to {self.capture_fps:g} fps, "
+        unit = f"{self.unit_note}, " if self.unit_note else ""
+        return (f"skeleton {self.armature.name}: {unit}{self.skeleton_fps:g} fps resampled to {self.capture_fps:g} fps, "
                 f"offset {self.offset:g} capture frames ({how}), residual {self.residual_m * 1000:.1f} mm "
                 f"(varying by {self.spread_m * 1000:.1f} mm) over {len(self.joints)} end joints")
 
@@ -320,11 +328,16 @@ def align_skeleton(context, armature, markers, marker_names, *, capture_fps: flo
     armature[PROP_SPREAD] = result.spread_m
     armature[PROP_MATCHES] = "; ".join(f"{j} -> {m}" for j, m in zip(joints, result.matched_markers, strict=True))
     if report is not None:
-        report({'INFO'}, result.message())
-        if result.margin < 1.2:
-            report({'WARNING'}, f"the offset of {armature.name} is ambiguous (the next best is only "
-                                f"{result.margin:.2f}x worse): check it, or give it by hand")
+        report_alignment(result, report)
     return result
+
+
+def report_alignment(result: SkeletonAlignment, report) -> None:
+    """Report an alignment (INFO), and a WARNING when its offset is ambiguous."""
+    report({'INFO'}, result.message())
+    if result.margin < 1.2:
+        report({'WARNING'}, f"the offset of {result.armature.name} is ambiguous (the next best is only "
+                            f"{result.margin:.2f}x worse): check it, or give it by hand")
 
 
 # --- rope ends to hands ---------------------------------------------------------------
@@ -479,15 +492,36 @@ def rope_end_objects(take) -> list:
     return [traces[0], traces[-1]]
 
 
+def guess_bvh_scale(context, armature, markers) -> tuple[str, float, float]:
+    """(unit name, metres per unit, size ratio) of a BVH imported at scale 1, from the character markers.
+
+    markers: (G, M, 3) character paths in Blender metres, NaN where absent.
+    The joints are every bone head at up to 60 frames spread over the action.
+    Raises SkeletonError when there is too little to compare.
+    """
+    first, last = action_frame_range(armature)
+    frames = np.unique(np.linspace(first, last, min(60, last - first + 1)).round())
+    joints = sample_bone_heads(context.scene, armature, [b.name for b in armature.data.bones], frames)
+    try:
+        return align.guess_unit_scale(joints, markers)
+    except ValueError as exc:
+        raise SkeletonError(f"{armature.name}: the BVH's length unit could not be guessed ({exc}); "
+                            "give it (metres per unit)") from None
+
+
+def _remove_armature(armature) -> None:
+    data = armature.data
+    bpy.data.objects.remove(armature)
+    if data is not None and data.users == 0:
+        bpy.data.armatures.remove(data)
+
+
 def remove_skeletons(take) -> None:
     """Delete skeletons (and rope holds) a previous run imported for `take`."""
     for ob in _take_objects(take, "rope_hold"):
         bpy.data.objects.remove(ob)
     for ob in _take_objects(take, "skeleton"):
-        data = ob.data
-        bpy.data.objects.remove(ob)
-        if data is not None and data.users == 0:
-            bpy.data.armatures.remove(data)
+        _remove_armature(ob)
     for ob in _take_objects(take, "rope_trace"):
         for con in [c for c in ob.constraints if c.name == "Hold"]:
             ob.constraints.remove(con)
@@ -500,8 +534,9 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
 
     start_frame: the capture's file frame number where the skeleton's frame 0
     lies (manual override), None to find it. scale: metres per skeleton unit
-    (default: a BVH is in the capture's own unit, from the take's import
-    options; an FBX states its unit, only the import's extra scale is applied). up_axis:
+    (default: a BVH's unit is guessed from the size of the body it moves
+    compared with the character markers, see :func:`guess_bvh_scale`; an FBX
+    states its unit, only the take's extra import scale is applied). up_axis:
     the skeleton file's up axis ("Y" for BVH/FBX by convention, or "Z").
     markers/marker_names: (G, M, 3) character paths on the take's grid in
     Blender metres (default: sampled from the take's character empties);
@@ -514,22 +549,31 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     first_frame = int(options["start_frame"])
     if markers is None:
         markers, marker_names = character_markers_from_scene(context, take)
-    if scale is None:
-        # BVH has no unit: assume the capture's (a solver answers in the units it was given).
-        # FBX states its unit and Blender's importer applies it: keep only the import's extra scale.
-        scale = float(options["scale"])
-        if Path(skeleton_path).suffix.lower() == ".fbx":
-            scale /= UNIT_TO_METRES[options["units"]]
     axes = {"Y": ("-Z", "Y"), "Z": ("Y", "Z")}
     if up_axis not in axes:
         raise SkeletonError(f"the skeleton's up axis must be Y or Z, not {up_axis!r}")
     remove_skeletons(take)
-    armature, skeleton_fps = import_skeleton(context, skeleton_path, global_scale=scale,
-                                             axis_forward=axes[up_axis][0], axis_up=axes[up_axis][1])
+    axis_options = {"axis_forward": axes[up_axis][0], "axis_up": axes[up_axis][1]}
+    unit_note = f"scale {scale:g} m per unit (given)" if scale is not None else ""
+    if scale is None and Path(skeleton_path).suffix.lower() == ".fbx":
+        # FBX states its unit and Blender's importer applies it: keep only the take's extra import scale
+        scale = float(options["scale"]) / UNIT_TO_METRES[options["units"]]
+    elif scale is None:
+        # BVH states no unit: import at 1, compare the body's size with the markers', import again
+        armature, _ = import_skeleton(context, skeleton_path, global_scale=1.0, **axis_options)
+        try:
+            unit, scale, ratio = guess_bvh_scale(context, armature, markers)
+        finally:
+            _remove_armature(armature)
+        unit_note = f"BVH unit {unit} (guessed: then the skeleton is {ratio:.2f}x the markers' size)"
+    armature, skeleton_fps = import_skeleton(context, skeleton_path, global_scale=scale, **axis_options)
     tags.tag(armature, "skeleton", take)
     offset = None if start_frame is None else float(start_frame) - float(session.frame_numbers[0])
     alignment = align_skeleton(context, armature, markers, marker_names, capture_fps=session.fps,
-                               first_frame=first_frame, skeleton_fps=skeleton_fps, offset=offset, report=report)
+                               first_frame=first_frame, skeleton_fps=skeleton_fps, offset=offset, report=None)
+    alignment.unit_note = unit_note
+    if report is not None:
+        report_alignment(alignment, report)
     attachments = []
     ends = rope_end_objects(take)
     frames = grid_frames(session.frame_numbers, first_frame)

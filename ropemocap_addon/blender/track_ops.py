@@ -50,6 +50,28 @@ def _frame_index(session, options, scene_frame):
 
 # --- 2. the rope selection --------------------------------------------------------------------------
 
+def _store_rope_markers(props, markers):
+    """Replace scene.ropemocap's rope marker list with `markers`: (fragment name, height m) pairs in order."""
+    properties.clear_selection(props)
+    for name, height in markers:
+        item = props.rope_markers.add()
+        item.name = name
+        item.height = height
+
+
+def _select_only(context, take, chosen) -> int:
+    """Select exactly the objects of `chosen` (None entries skipped) among the take's objects in the
+    view layer, deselecting the take's others; returns how many were selected."""
+    in_view = context.view_layer.objects
+    chosen = [ob for ob in chosen if ob is not None and ob.name in in_view]
+    for ob in take.all_objects:
+        if ob.name in in_view:
+            ob.select_set(False)
+    for ob in chosen:
+        ob.select_set(True)
+    return len(chosen)
+
+
 def pick_rope_markers(context, objects):
     """Store the rope markers among `objects` at the current frame in scene.ropemocap.
 
@@ -87,11 +109,7 @@ def pick_rope_markers(context, objects):
     file_points = session.points[rows].astype(np.float64)
     order = chain.orient_high_end_first(chain.chain_order(file_points), file_points, session.up_index)
     props = scene.ropemocap
-    props.rope_markers.clear()
-    for i in order:
-        item = props.rope_markers.add()
-        item.name = present[i]
-        item.height = float(heights[i])
+    _store_rope_markers(props, [(present[i], float(heights[i])) for i in order])
     props.init_frame = frame
     props.selection_mode = "SELECTED"
     return [present[i] for i in order], absent, others
@@ -145,15 +163,7 @@ class ROPEMOCAP_OT_select_rope_markers(bpy.types.Operator):
             return {'CANCELLED'}
         wanted = marker_slots.empties_showing(take, session, lanes, [m.name for m in props.rope_markers], k)
         context.scene.frame_set(props.init_frame)
-        view_layer = context.view_layer
-        for ob in take.all_objects:
-            if ob.name in view_layer.objects:
-                ob.select_set(False)
-        found = 0
-        for ob in wanted:
-            if ob is not None and ob.name in view_layer.objects:
-                ob.select_set(True)
-                found += 1
+        found = _select_only(context, take, wanted)
         self.report({'INFO'}, f"{found} rope markers selected at frame {props.init_frame}")
         return {'FINISHED'}
 
@@ -183,10 +193,7 @@ def detect_rope_markers(context):
     found = [by_lane.get(int(lanes[session.fragment_ids[i]])) for i in point_indices if session.fragment_ids[i] >= 0]
     found = [ob for ob in found if ob is not None]
     names, _absent, _others = pick_rope_markers(context, found)
-    view_layer = context.view_layer
-    for ob in take.all_objects:
-        if ob.name in view_layer.objects:
-            ob.select_set(ob in found)
+    _select_only(context, take, found)
     return names, note
 
 
@@ -206,7 +213,7 @@ class ROPEMOCAP_OT_auto_detect_rope(bpy.types.Operator):
             return {'CANCELLED'}
         if found is None:
             props.selection_mode = "AUTO"
-            props.rope_markers.clear()
+            properties.clear_selection(props)
             props.init_frame = context.scene.frame_current
             self.report({'INFO'}, f"Track Rope will find the rope by itself at frame {props.init_frame}")
             return {'FINISHED'}
@@ -319,11 +326,7 @@ def _markers_in_trace_order(props, session, result):
     old = {m.name: m.height for m in props.rope_markers}
     if sorted(names) != sorted(old) or names == list(old):
         return
-    props.rope_markers.clear()
-    for n in names:
-        item = props.rope_markers.add()
-        item.name = n
-        item.height = old[n]
+    _store_rope_markers(props, [(n, old[n]) for n in names])
 
 
 def finish(context, job: TrackJob) -> str:
@@ -463,6 +466,15 @@ def _trace_objects(take):
     return sorted(objs, key=lambda ob: ob.get("ropemocap_trace", 0))
 
 
+def _chosen_traces(props, take, only_active):
+    """The take's rope trace empties, or only the one active in the results list when `only_active`
+    (none when that entry's object is gone); all of them when the list has no active entry."""
+    if only_active and 0 <= props.results_index < len(props.results):
+        active = props.results[props.results_index].trace_object
+        return [active] if active is not None else []
+    return _trace_objects(take)
+
+
 def invented_intervals(ob):
     """Scene-frame intervals [start, stop) where trace empty `ob` is invented, from its keyed mark."""
     fc = anim_keys.find_fcurve(ob, '["ropemocap_invented"]')
@@ -492,10 +504,7 @@ class ROPEMOCAP_OT_jump_to_gap(bpy.types.Operator):
         except UserError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
-        objs = _trace_objects(take)
-        if self.only_active and 0 <= props.results_index < len(props.results):
-            active = props.results[props.results_index].trace_object
-            objs = [active] if active is not None else []
+        objs = _chosen_traces(props, take, self.only_active)
         starts = sorted({int(a) for ob in objs for a, _b in invented_intervals(ob)})
         now = context.scene.frame_current
         target = ([f for f in starts if f < now][-1:] if self.previous else [f for f in starts if f > now][:1])
@@ -526,10 +535,7 @@ class ROPEMOCAP_OT_select_invented(bpy.types.Operator):
         except UserError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
-        objs = _trace_objects(take)
-        if self.only_active and 0 <= props.results_index < len(props.results):
-            active = props.results[props.results_index].trace_object
-            objs = [active] if active is not None else []
+        objs = _chosen_traces(props, take, self.only_active)
         selected = 0
         for ob in objs:
             intervals = invented_intervals(ob)

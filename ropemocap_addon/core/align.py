@@ -55,6 +55,54 @@ def pick_joints(names, words=END_JOINT_WORDS) -> list[int]:
     return picked
 
 
+#: Length units a skeleton file may be written in, metres per unit. BVH states none: a solver
+#: writes whatever it was set to (Motive and most BVH tools metres or centimetres, some
+#: millimetres or inches), and it need not be the capture's unit.
+SKELETON_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+
+def body_size(points, max_frames: int = 60) -> float:
+    """A time-independent size of a moving body: NaN when no frame has 3 points.
+
+    points: (F, P, 3) positions (any one length unit), NaN where missing. For
+    up to `max_frames` frames spread over the take, the median distance of
+    the frame's points to their median point; the median of those. Skin
+    markers and the joint centres under them give nearly the same value (a
+    few cm apart on a body a metre across), and a stray point or a frame of
+    a few hidden markers barely moves it.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 3 or points.shape[0] == 0:
+        return float("nan")
+    rows = np.unique(np.linspace(0, points.shape[0] - 1, min(max_frames, points.shape[0])).round().astype(int))
+    sizes = []
+    for frame in points[rows]:
+        frame = frame[np.all(np.isfinite(frame), axis=1)]
+        if len(frame) >= 3:
+            sizes.append(np.median(np.linalg.norm(frame - np.median(frame, axis=0), axis=1)))
+    return float(np.median(sizes)) if sizes else float("nan")
+
+
+def guess_unit_scale(joint_points, marker_points, units=None) -> tuple[str, float, float]:
+    """The skeleton file's length unit, from the size of the body it describes.
+
+    joint_points: (S, J, 3) joint positions in the skeleton file's own unit
+    (imported with scale 1); marker_points: (F, M, 3) the character markers
+    in metres (NaN where missing). The unit of `units` (name -> metres per
+    unit, default :data:`SKELETON_UNITS`) whose scaled skeleton is closest
+    in size (:func:`body_size`, by ratio) to the markers wins; the offset in
+    time between the two does not matter. Returns (unit name, metres per
+    unit, size ratio skeleton / markers at that unit: near 1 when plausible).
+    Raises ValueError when either side has no frame with 3 points.
+    """
+    units = dict(SKELETON_UNITS if units is None else units)
+    joint_size, marker_size = body_size(joint_points), body_size(marker_points)
+    if not (np.isfinite(joint_size) and np.isfinite(marker_size) and joint_size > 0 and marker_size > 0):
+        raise ValueError("cannot compare the skeleton's size with the markers': too few joints or markers")
+    name = min(units, key=lambda u: abs(np.log(joint_size * units[u] / marker_size)))
+    return name, float(units[name]), float(joint_size * units[name] / marker_size)
+
+
 def resample_paths(paths, src_fps: float, dst_fps: float) -> np.ndarray:
     """(S, J, 3) samples at `src_fps` -> (S', J, 3) at `dst_fps`, linear interpolation.
 

@@ -187,7 +187,8 @@ class Session:
         counts = [len(f) for f in frames]
         offsets = np.zeros(len(frames) + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
-        points = np.concatenate([np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]) if frames else np.zeros((0, 3), np.float32)
+        points = (np.concatenate([np.asarray(f, dtype=np.float32).reshape(-1, 3) for f in frames]) if frames
+                  else np.zeros((0, 3), np.float32))
         if frame_numbers is None:
             frame_numbers = np.arange(len(frames))
         frag_ids = None
@@ -237,9 +238,24 @@ class Session:
         by their order within the frame. Raises ValueError when one frame has two
         points with the same fragment ID (that cannot be written as columns).
         """
-        f = self.n_frames
-        frame_of_point = self.point_frame_index
-        n_named = len(self.fragment_names)
+        ids, names = self.point_columns()
+        n_cols = len(names)
+        flat = self.point_frame_index * n_cols + ids
+        if len(np.unique(flat)) != len(flat):
+            raise ValueError("a frame has two points with the same fragment ID")
+        dense = np.full((self.n_frames, n_cols, 3), np.nan, dtype=np.float32)
+        dense.reshape(-1, 3)[flat] = self.points
+        return dense, names
+
+    def point_columns(self):
+        """-> (column (N,) int64 of each point, the M column names), as to_dense and the writers lay them out.
+
+        Column m < len(fragment_names) is fragment m; points without a fragment
+        ID go to columns "Unnamed 1", "Unnamed 2", ... by their order within the
+        frame (the first such point of every frame in "Unnamed 1").
+        """
+        names = list(self.fragment_names)
+        n_named = len(names)
         if self.fragment_ids is None:
             ids = np.full(self.n_points, -1, dtype=np.int64)
         else:
@@ -247,21 +263,13 @@ class Session:
         unnamed = ids < 0
         if np.any(unnamed):
             # rank of each unnamed point among the unnamed points of its frame
-            frames_u = frame_of_point[unnamed]
+            frames_u = self.point_frame_index[unnamed]
             first = np.searchsorted(frames_u, frames_u, side="left")
             rank = np.arange(len(frames_u)) - first
             ids = ids.copy()
             ids[unnamed] = n_named + rank
-            n_cols = n_named + (int(rank.max()) + 1)
-        else:
-            n_cols = n_named
-        flat = frame_of_point * n_cols + ids
-        if len(np.unique(flat)) != len(flat):
-            raise ValueError("a frame has two points with the same fragment ID")
-        dense = np.full((f, n_cols, 3), np.nan, dtype=np.float32)
-        dense.reshape(-1, 3)[flat] = self.points
-        names = list(self.fragment_names) + [f"Unnamed {i + 1}" for i in range(n_cols - n_named)]
-        return dense, names
+            names += [f"Unnamed {i + 1}" for i in range(int(rank.max()) + 1)]
+        return ids, names
 
     def summary(self) -> dict:
         """Facts for `info` and reports (plain Python types)."""

@@ -124,6 +124,12 @@ def test_unknown_units_and_missing_rate(tmp_path):
     assert "Frame Rate" in err.reason
 
 
+def test_carriage_return_inside_a_header_line(tmp_path):
+    # A CRLF file whose LF got lost: the CR is left inside the line, which csv cannot split.
+    err = read_error(write(tmp_path, (HEADER + GOOD_ROWS).replace(",Name,A", ",Na\rme,A")))
+    assert err.line == 4 and "line ends are broken" in err.reason
+
+
 def test_unknown_format_and_missing_file(tmp_path):
     assert "unknown file format" in read_error(write(tmp_path, "hello,world\n1,2\n")).reason
     with pytest.raises(ReadError, match="cannot open"):

@@ -258,3 +258,24 @@ def test_equally_high_ends_take_the_larger_x_as_trace_zero():
     # Z up: the first horizontal axis is still X
     z_up = pts[:, [0, 2, 1]]
     np.testing.assert_array_equal(orient_high_end_first(order, z_up, 2, tie=0.02), [2, 1, 0])
+
+
+def test_rope_end_switches_back_from_a_hand_that_reappeared_first():
+    # Marker 9 (the bottom end) and a hand marker rigidly 5 cm beside it are both hidden from frame 90;
+    # the hand comes back first (frame 96, where the end was heading: the trace takes it), the end at
+    # 100. The hand keeps the spacing to marker 8 nearly as well as the end, so the end's place in the
+    # rope's shape (its last sight carried with markers 6-8) and the spacing decide; the hand's
+    # samples are then undone (offline) and the end is observed from its return on.
+    true = rope_take(turn_hz=0.25)
+    hand = true[:, 9] + np.array([0.0, 0.0, 0.05])
+    dense = np.concatenate([true.copy(), hand[:, None]], axis=1)
+    dense[90:100, 9] = np.nan
+    dense[90:96, -1] = np.nan
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    col = truth_marker(s, dense)
+    obs9 = r.rope_status[:, 9] == OBSERVED
+    assert obs9[100:].all()
+    np.testing.assert_array_equal(col[r.rope_point_index[100:, 9]], 9)
+    hand_col = dense.shape[1] - 1
+    assert not np.any(r.point_trace[col == hand_col] >= 0)  # no hand sample left on the rope

@@ -7,6 +7,7 @@ the extension (``.csv`` = Motive wide CSV unless ``csv_layout="long"``).
 
 from __future__ import annotations
 
+from importlib import import_module
 from pathlib import Path
 
 from ..session import ReadError, Session
@@ -15,50 +16,24 @@ from .detect import detect_format
 __all__ = ["read", "write", "detect_format", "READERS", "WRITERS"]
 
 
-def _read_motive(path, **options):
-    from .motive import read_motive_csv
-    return read_motive_csv(path, **options)
-
-
-def _read_motive_legacy(path, **options):
-    from .motive_legacy import read_motive_legacy_csv
-    return read_motive_legacy_csv(path, **options)
-
-
-def _read_long(path, **options):
-    from .long_csv import read_long_csv
-    return read_long_csv(path, **options)
-
-
-def _read_c3d(path, **options):
-    from .c3d_file import read_c3d
-    return read_c3d(path, **options)
-
-
-def _read_vicon(path, **options):
-    from .vicon_csv import read_vicon_csv
-    return read_vicon_csv(path, **options)
-
-
-def _read_qualisys(path, **options):
-    from .qualisys_tsv import read_qualisys_tsv
-    return read_qualisys_tsv(path, **options)
-
-
-def _read_trc(path, **options):
-    from .trc import read_trc
-    return read_trc(path, **options)
+def _lazy(module: str, function: str):
+    """A function that imports ``.<module>`` on its first call and calls its `function`
+    (so ``import formats`` stays cheap and c3d is only needed for C3D files)."""
+    def call(*args, **options):
+        return getattr(import_module(f"{__name__}.{module}"), function)(*args, **options)
+    call.__name__ = call.__qualname__ = f"{module}.{function}"
+    return call
 
 
 #: format name (Session.format) -> reader(path, **options)
 READERS = {
-    "motive-csv": _read_motive,
-    "motive-legacy-csv": _read_motive_legacy,
-    "long-csv": _read_long,
-    "c3d": _read_c3d,
-    "vicon-csv": _read_vicon,
-    "qualisys-tsv": _read_qualisys,
-    "trc": _read_trc,
+    "motive-csv": _lazy("motive", "read_motive_csv"),
+    "motive-legacy-csv": _lazy("motive_legacy", "read_motive_legacy_csv"),
+    "long-csv": _lazy("long_csv", "read_long_csv"),
+    "c3d": _lazy("c3d_file", "read_c3d"),
+    "vicon-csv": _lazy("vicon_csv", "read_vicon_csv"),
+    "qualisys-tsv": _lazy("qualisys_tsv", "read_qualisys_tsv"),
+    "trc": _lazy("trc", "read_trc"),
 }
 
 #: options each reader understands (others are ignored, so one call fits all formats)
@@ -92,28 +67,13 @@ def read(path, **options) -> Session:
                               "with the file") from exc
 
 
-def _write_motive(session, path, **options):
-    from .motive import write_motive_csv
-    write_motive_csv(session, path, **options)
-
-
-def _write_long(session, path, **options):
-    from .long_csv import write_long_csv
-    write_long_csv(session, path, **options)
-
-
-def _write_c3d(session, path, **options):
-    from .c3d_file import write_c3d
-    write_c3d(session, path, **options)
-
-
-def _write_trc(session, path, **options):
-    from .trc import write_trc
-    write_trc(session, path, **options)
-
-
 #: extension -> writer(session, path, **options)
-WRITERS = {".csv": _write_motive, ".c3d": _write_c3d, ".trc": _write_trc}
+WRITERS = {
+    ".csv": _lazy("motive", "write_motive_csv"),
+    ".c3d": _lazy("c3d_file", "write_c3d"),
+    ".trc": _lazy("trc", "write_trc"),
+}
+_write_long = _lazy("long_csv", "write_long_csv")
 
 
 def write(session: Session, path, csv_layout: str = "motive", **options) -> None:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import UNIT_TO_METRES, ReadError, Session
-from .text import ABSURD_METRES
+from .text import ABSURD_METRES, build_session, open_capture
 
 FORMAT = "c3d"
 UNIT_WORDS = {"mm": "mm", "cm": "cm", "m": "m", "millimeters": "mm", "meters": "m", "centimeters": "cm"}
@@ -73,11 +73,7 @@ def read_c3d(path, include_unlabeled: bool = True) -> Session:
     path = Path(path)
     c3d = _import_c3d(path)
     warnings_out: list[str] = []
-    try:
-        handle = open(path, "rb")
-    except OSError as exc:
-        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
-    with handle, warnings.catch_warnings(record=True) as caught:
+    with open_capture(path) as handle, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             reader = c3d.Reader(handle)
@@ -151,13 +147,10 @@ def read_c3d(path, include_unlabeled: bool = True) -> Session:
     frame_of_point = np.repeat(np.arange(len(counts)), counts)
     _check_c3d_values(path, points, units, np.asarray(frame_list), frame_of_point, ids, names)
     metadata = {"x_screen": screen[0] if screen else "", "y_screen": screen[1] if screen else ""}
-    try:
-        return Session(points=points, offsets=offsets, frame_numbers=np.asarray(frame_list, dtype=np.int64),
-                       fps=fps, units=units, up_axis=up_axis, fragment_ids=ids, fragment_names=names,
-                       source=str(path), format=FORMAT, format_version="", metadata=metadata,
-                       warnings=warnings_out)
-    except ValueError as exc:
-        raise ReadError(path, f"inconsistent data: {exc}") from None
+    return build_session(path, points=points, offsets=offsets,
+                         frame_numbers=np.asarray(frame_list, dtype=np.int64), fps=fps, units=units, up_axis=up_axis,
+                         fragment_ids=ids, fragment_names=names, source=str(path), format=FORMAT, format_version="",
+                         metadata=metadata, warnings=warnings_out)
 
 
 def _check_c3d_values(path, points, units, frames, frame_of_point, ids, names):
@@ -198,9 +191,7 @@ def write_c3d(session: Session, path) -> None:
     """
     import c3d
 
-    from .motive import _columns_of_points
-
-    col_of_point, names = _columns_of_points(session)
+    col_of_point, names = session.point_columns()
     n_cols = len(names)
     if n_cols > 65535:
         raise ValueError(f"{n_cols} trajectories: C3D stores at most 65535 points per frame")

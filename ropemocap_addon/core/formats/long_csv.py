@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import UNIT_TO_METRES, UP_AXES, ReadError, Session
-from .text import check_frame_numbers, check_values, decode_line
+from .text import check_frame_numbers, check_values, decode_line, is_number, read_capture_bytes
 
 FORMAT = "long-csv"
 HEADER = ["frame", "time", "x", "y", "z", "name"]
@@ -31,10 +31,7 @@ def read_long_csv(path) -> Session:
     """Read a long CSV (see module doc). Points (N, 3) float32 in the stated units."""
     path = Path(path)
     warnings_out: list[str] = []
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
+    raw = read_capture_bytes(path)
     lines = raw.splitlines()
     facts: dict[str, str] = {}
     k = 0
@@ -73,7 +70,7 @@ def read_long_csv(path) -> Session:
             frame = float(row[0])
             xyz = None if empty_frame else (float(row[2]), float(row[3]), float(row[4]))
         except ValueError:
-            col = next(c for c in (0, 2, 3, 4) if not _is_number(row[c]))
+            col = next(c for c in (0, 2, 3, 4) if not is_number(row[c]))
             raise ReadError(path, f"cell {row[col][:40]!r} is not a number", line=lineno, column=col + 1) from None
         frames_col.append((frame, lineno))
         if xyz is None:  # a frame without points: "frame,time,,,"
@@ -113,14 +110,6 @@ def read_long_csv(path) -> Session:
                    up_axis=up_axis, fragment_ids=ids if has_name else None,
                    fragment_names=list(index) if has_name else [], source=str(path), format=FORMAT,
                    format_version="", metadata={}, warnings=warnings_out)
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _fps(path, facts, frame_values, lines, k, warnings_out) -> float:

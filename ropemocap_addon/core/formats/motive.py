@@ -35,7 +35,7 @@ import numpy as np
 
 from ..session import ReadError, Session
 from .cells import CHUNK_BYTES
-from .text import decode_line, split_line
+from .text import build_session, decode_line, note_partial_samples, open_capture, split_line
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "motive-csv"
@@ -69,7 +69,7 @@ def _read_header(stream, path, warnings_out):
     """-> (facts dict, label rows dict name -> cells, frame row cells, first data line number)."""
     raw = stream.readline()
     first = decode_line(raw, path, 1, warnings_out)
-    facts = _header_pairs(split_line(first))
+    facts = _header_pairs(split_line(first, path, 1))
     lineno = 1
     rows: list[tuple[int, list[str]]] = []
     while True:
@@ -84,7 +84,7 @@ def _read_header(stream, path, warnings_out):
         text = decode_line(raw, path, lineno, warnings_out)
         if not text.strip():
             continue
-        cells = split_line(text)
+        cells = split_line(text, path, lineno)
         if cells and cells[0].strip().lower() == "frame":
             return facts, rows, cells, lineno + 1
         rows.append((lineno, cells))
@@ -165,11 +165,7 @@ def read_motive_csv(path, include_asset_markers: bool = False, chunk_bytes: int 
     """
     path = Path(path)
     warnings_out: list[str] = []
-    try:
-        stream = open(path, "rb")
-    except OSError as exc:
-        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
-    with stream:
+    with open_capture(path) as stream:
         facts, rows, frame_row, data_line = _read_header(stream, path, warnings_out)
         version = facts.get("Format Version", "")
         if version not in KNOWN_VERSIONS:
@@ -190,8 +186,7 @@ def read_motive_csv(path, include_asset_markers: bool = False, chunk_bytes: int 
         layout = WideLayout(x_cols=x_cols, n_cols=len(frame_row), frame_col=0, text_cols=text_cols)
         points, offsets, frames, frag_ids, partial = read_wide_block(stream, path, data_line, layout, units,
                                                                      chunk_bytes)
-    if partial:
-        warnings_out.append(f"{partial} sample(s) had only some of X, Y, Z: treated as missing")
+    note_partial_samples(warnings_out, partial)
     total = facts.get("Total Exported Frames", "")
     if total.isdigit() and int(total) != len(frames):
         warnings_out.append(f"the header says {total} exported frames but the file has {len(frames)} rows")
@@ -202,13 +197,9 @@ def read_motive_csv(path, include_asset_markers: bool = False, chunk_bytes: int 
     if len(set(names)) < len(names):
         warnings_out.append("some point columns share a Name (told apart by Type/ID): their fragments "
                             "are separate but show the same name")
-    try:
-        return Session(points=points, offsets=offsets, frame_numbers=frames, fps=fps, units=units, up_axis="Y",
-                       fragment_ids=frag_ids,
-                       fragment_names=names, source=str(path), format=FORMAT, format_version=version,
-                       metadata=metadata, warnings=warnings_out)
-    except ValueError as exc:
-        raise ReadError(path, f"inconsistent data: {exc}") from None
+    return build_session(path, points=points, offsets=offsets, frame_numbers=frames, fps=fps, units=units,
+                         up_axis="Y", fragment_ids=frag_ids, fragment_names=names, source=str(path), format=FORMAT,
+                         format_version=version, metadata=metadata, warnings=warnings_out)
 
 
 def _rate(facts, path) -> float:
@@ -228,28 +219,6 @@ def _rate(facts, path) -> float:
 # --- writer ---------------------------------------------------------------------------------------
 
 
-def _columns_of_points(session: Session):
-    """-> (col (N,) int64 column of each point, names of all columns).
-
-    Column m is fragment m; points without a fragment get "Unnamed k" columns by
-    their order within the frame (as Session.to_dense does)."""
-    names = list(session.fragment_names)
-    n_named = len(names)
-    if session.fragment_ids is None:
-        ids = np.full(session.n_points, -1, dtype=np.int64)
-    else:
-        ids = session.fragment_ids.astype(np.int64)
-    unnamed = ids < 0
-    if np.any(unnamed):
-        frame_of_point = session.point_frame_index[unnamed]
-        first = np.searchsorted(frame_of_point, frame_of_point, side="left")
-        rank = np.arange(len(frame_of_point)) - first
-        ids = ids.copy()
-        ids[unnamed] = n_named + rank
-        names += [f"Unnamed {i + 1}" for i in range(int(rank.max()) + 1)]
-    return ids, names
-
-
 def write_motive_csv(session: Session, path, format_version: str = "1.23", take_name: str | None = None,
                      frames_per_block: int = 2000) -> None:
     """Write `session` as a wide Motive CSV export (Type "Marker" for every column).
@@ -261,7 +230,7 @@ def write_motive_csv(session: Session, path, format_version: str = "1.23", take_
     """
     if format_version not in WRITABLE_VERSIONS:
         raise ValueError(f"can write Motive format versions {sorted(WRITABLE_VERSIONS)}, not {format_version!r}")
-    col_of_point, names = _columns_of_points(session)
+    col_of_point, names = session.point_columns()
     n_frag = len(names)
     frame_of_point = session.point_frame_index
     # Points sorted by (frame, column); two points in one cell cannot be written.

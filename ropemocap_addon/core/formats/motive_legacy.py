@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import check_values
+from .text import build_session, check_values, is_number, read_capture_bytes
 
 FORMAT = "motive-legacy-csv"
 RIGID_BODY_FIELDS = 11
@@ -41,10 +41,7 @@ def read_motive_legacy_csv(path) -> Session:
     """Read a legacy row-typed OptiTrack CSV (see module doc)."""
     path = Path(path)
     warnings_out: list[str] = []
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
+    raw = read_capture_bytes(path)
     if b"\x00" in raw:
         raise ReadError(path, "the file holds binary data (NUL bytes): it is not a CSV export")
     try:
@@ -94,13 +91,10 @@ def read_motive_legacy_csv(path) -> Session:
     ids = np.array([index.setdefault(n, len(index)) for n in labels], dtype=np.int32)
     if not counts:
         warnings_out.append("the file has no frame rows: the session is empty")
-    try:
-        return Session(points=points, offsets=offsets, frame_numbers=frames.astype(np.int64), fps=fps, units="m",
-                       up_axis="Y", fragment_ids=ids, fragment_names=list(index), source=str(path),
-                       format=FORMAT, format_version=version, metadata={k: v for k, v in info.items()},
-                       warnings=warnings_out)
-    except ValueError as exc:
-        raise ReadError(path, f"inconsistent data: {exc}") from None
+    return build_session(path, points=points, offsets=offsets, frame_numbers=frames.astype(np.int64), fps=fps,
+                         units="m", up_axis="Y", fragment_ids=ids, fragment_names=list(index), source=str(path),
+                         format=FORMAT, format_version=version, metadata={k: v for k, v in info.items()},
+                         warnings=warnings_out)
 
 
 def _read_frame_row(path, row, lineno, per_marker, frame_index, frame_time, xs, labels, point_lines) -> int:
@@ -141,7 +135,7 @@ def _read_frame_row(path, row, lineno, per_marker, frame_index, frame_time, xs, 
         try:
             xyz = (float(f[0]), float(f[1]), float(f[2]))
         except ValueError:
-            bad = next(k for k in range(3) if not _is_number(f[k]))
+            bad = next(k for k in range(3) if not is_number(f[k]))
             raise ReadError(path, f"field {f[bad][:30]!r} is not a number", line=lineno,
                             column=col + m * per_marker + bad + 1) from None
         name = f[4].strip() if per_marker == 5 and len(f) > 4 and f[4].strip() else f[3].strip()
@@ -150,14 +144,6 @@ def _read_frame_row(path, row, lineno, per_marker, frame_index, frame_time, xs, 
         point_lines.append(lineno)
         kept += 1
     return kept
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _check_frames(path, frames, times):

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import decode_line
+from .text import build_session, decode_line, note_partial_samples, open_capture
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "qualisys-tsv"
@@ -39,11 +39,7 @@ def read_qualisys_tsv(path) -> Session:
     """Read a QTM 3D TSV export (see module doc)."""
     path = Path(path)
     warnings_out: list[str] = []
-    try:
-        stream = open(path, "rb")
-    except OSError as exc:
-        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
-    with stream:
+    with open_capture(path) as stream:
         facts: dict[str, list[str]] = {}
         column_header = None
         lineno = 0
@@ -93,16 +89,12 @@ def read_qualisys_tsv(path) -> Session:
     n_declared = facts.get("NO_OF_FRAMES", [""])[0]
     if n_declared.isdigit() and int(n_declared) != len(frames):
         warnings_out.append(f"NO_OF_FRAMES says {n_declared} but the file has {len(frames)} rows")
-    if partial:
-        warnings_out.append(f"{partial} sample(s) had only some of X, Y, Z: treated as missing")
+    note_partial_samples(warnings_out, partial)
     metadata = {k: "\t".join(v) for k, v in facts.items() if k not in ("MARKER_NAMES", "TRAJECTORY_TYPES")}
-    try:
-        return Session(points=points, offsets=offsets, frame_numbers=frames, fps=fps, units="mm", up_axis="Z",
-                       fragment_ids=ids, fragment_names=names, source=str(path), format=FORMAT,
-                       format_version=(facts.get("FILE_VERSION") or [""])[0], metadata=metadata,
-                       warnings=warnings_out)
-    except ValueError as exc:
-        raise ReadError(path, f"inconsistent data: {exc}") from None
+    return build_session(path, points=points, offsets=offsets, frame_numbers=frames, fps=fps, units="mm",
+                         up_axis="Z", fragment_ids=ids, fragment_names=names, source=str(path), format=FORMAT,
+                         format_version=(facts.get("FILE_VERSION") or [""])[0], metadata=metadata,
+                         warnings=warnings_out)
 
 
 def _number(path, facts, key) -> float:

@@ -7,11 +7,42 @@ import csv
 
 import numpy as np
 
-from ..session import UNIT_TO_METRES, ReadError
+from ..session import UNIT_TO_METRES, ReadError, Session
 
 #: After unit conversion, a coordinate farther than this from the origin (metres)
 #: is not a capture volume but a corrupt file (or the wrong unit).
 ABSURD_METRES = 1.0e6
+
+
+def open_capture(path):
+    """`path` opened for binary reading (the caller closes it); ReadError when it cannot be opened."""
+    try:
+        return open(path, "rb")
+    except OSError as exc:
+        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
+
+
+def read_capture_bytes(path) -> bytes:
+    """The whole file at `path`; ReadError when it cannot be opened."""
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
+
+
+def note_partial_samples(warnings_out: list, partial: int) -> None:
+    """Warn that `partial` samples (from read_wide_block) had only some of X, Y, Z."""
+    if partial:
+        warnings_out.append(f"{partial} sample(s) had only some of X, Y, Z: treated as missing")
+
+
+def build_session(path, **fields) -> Session:
+    """Session(**fields) for the file at `path`; its ValueError (arrays that do
+    not fit together) becomes a ReadError naming the file."""
+    try:
+        return Session(**fields)
+    except ValueError as exc:
+        raise ReadError(path, f"inconsistent data: {exc}") from None
 
 
 def decode_line(raw: bytes, path, lineno: int, warnings_out: list | None = None) -> str:
@@ -31,9 +62,24 @@ def decode_line(raw: bytes, path, lineno: int, warnings_out: list | None = None)
         return raw.decode("latin-1")
 
 
-def split_line(text: str, delimiter: str = ",") -> list[str]:
-    """Cells of one header line, honouring CSV quotes (which Motive uses unevenly)."""
-    return next(csv.reader([text], delimiter=delimiter), [])
+def is_number(text: str) -> bool:
+    """Whether `text` is what float() reads (used to point an error at the cell that is not)."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def split_line(text: str, path, lineno: int, delimiter: str = ",") -> list[str]:
+    """Cells of header line `lineno` of `path`, honouring CSV quotes (which Motive uses unevenly).
+
+    A carriage return inside the line (a broken line end) is a ReadError."""
+    try:
+        return next(csv.reader([text], delimiter=delimiter), [])
+    except csv.Error as exc:
+        raise ReadError(path, f"the line cannot be split into cells ({exc}): the file's line ends are broken; "
+                              "re-export it", line=lineno) from None
 
 
 def check_values(path, values: np.ndarray, units: str, line_of, column_of):

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import decode_line
+from .text import build_session, decode_line, note_partial_samples, open_capture
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "trc"
@@ -32,11 +32,7 @@ def read_trc(path) -> Session:
     """Read a TRC file (see module doc)."""
     path = Path(path)
     warnings_out: list[str] = []
-    try:
-        stream = open(path, "rb")
-    except OSError as exc:
-        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
-    with stream:
+    with open_capture(path) as stream:
         lines = []
         for lineno in range(1, 6):
             raw = stream.readline()
@@ -87,23 +83,17 @@ def read_trc(path) -> Session:
     declared = facts.get("NumFrames", "")
     if declared.isdigit() and int(declared) != len(frames):
         warnings_out.append(f"the header says {declared} frames but the file has {len(frames)} rows")
-    if partial:
-        warnings_out.append(f"{partial} sample(s) had only some of X, Y, Z: treated as missing")
-    try:
-        return Session(points=points, offsets=offsets, frame_numbers=frames, fps=fps, units=units, up_axis="Y",
-                       fragment_ids=ids, fragment_names=frag_names, source=str(path), format=FORMAT,
-                       format_version=lines[0][1].strip() if len(lines[0]) > 1 else "", metadata=facts,
-                       warnings=warnings_out)
-    except ValueError as exc:
-        raise ReadError(path, f"inconsistent data: {exc}") from None
+    note_partial_samples(warnings_out, partial)
+    return build_session(path, points=points, offsets=offsets, frame_numbers=frames, fps=fps, units=units,
+                         up_axis="Y", fragment_ids=ids, fragment_names=frag_names, source=str(path), format=FORMAT,
+                         format_version=lines[0][1].strip() if len(lines[0]) > 1 else "", metadata=facts,
+                         warnings=warnings_out)
 
 
 def write_trc(session: Session, path) -> None:
     """Write `session` as TRC: one marker per fragment name (plus "Unnamed k"), 6 decimals,
     empty cells for missing samples, the session's units and frame numbers."""
-    from .motive import _columns_of_points
-
-    col_of_point, names = _columns_of_points(session)
+    col_of_point, names = session.point_columns()
     n = len(names)
     frame_of_point = session.point_frame_index
     flat = frame_of_point * max(n, 1) + col_of_point

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import decode_line, split_line
+from .text import build_session, decode_line, note_partial_samples, open_capture, split_line
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "vicon-csv"
@@ -33,11 +33,7 @@ def read_vicon_csv(path) -> Session:
     """Read the Trajectories section of a Vicon Nexus CSV (see module doc)."""
     path = Path(path)
     warnings_out: list[str] = []
-    try:
-        stream = open(path, "rb")
-    except OSError as exc:
-        raise ReadError(path, f"cannot open the file: {exc.strerror}") from None
-    with stream:
+    with open_capture(path) as stream:
         lineno = 0
         while True:  # find the section
             raw = stream.readline()
@@ -56,7 +52,7 @@ def read_vicon_csv(path) -> Session:
             if not raw:
                 raise ReadError(path, "the Trajectories section ends inside its header: the file is truncated",
                                 line=lineno)
-            header.append((lineno, split_line(decode_line(raw, path, lineno, warnings_out))))
+            header.append((lineno, split_line(decode_line(raw, path, lineno, warnings_out), path, lineno)))
         (rate_line, rate_row), (_, name_row), (axis_line, axis_row), (unit_line, unit_row) = header
         try:
             fps = float(rate_row[0])
@@ -91,11 +87,7 @@ def read_vicon_csv(path) -> Session:
         layout = WideLayout(x_cols=np.asarray(x_cols, dtype=np.int64), n_cols=n_cols, frame_col=0,
                             ragged=True, stop_at_blank_line=True)
         points, offsets, frames, ids, partial = read_wide_block(stream, path, unit_line + 1, layout, units)
-    if partial:
-        warnings_out.append(f"{partial} sample(s) had only some of X, Y, Z: treated as missing")
-    try:
-        return Session(points=points, offsets=offsets, frame_numbers=frames, fps=fps, units=units, up_axis="Z",
-                       fragment_ids=ids, fragment_names=frag_names, source=str(path), format=FORMAT,
-                       format_version="", metadata={}, warnings=warnings_out)
-    except ValueError as exc:
-        raise ReadError(path, f"inconsistent data: {exc}") from None
+    note_partial_samples(warnings_out, partial)
+    return build_session(path, points=points, offsets=offsets, frame_numbers=frames, fps=fps, units=units,
+                         up_axis="Z", fragment_ids=ids, fragment_names=frag_names, source=str(path), format=FORMAT,
+                         format_version="", metadata={}, warnings=warnings_out)

@@ -232,6 +232,7 @@ class DefaultPass:
         self.end = np.zeros(r, dtype=np.int64)
         self.banned = [set() for _ in range(r)]
         self.k0 = k0
+        self.step = step
         self.event_cache = None
         self.swap_checked = set()
         self.last_obs = np.full(r, k0, dtype=np.int64)
@@ -382,6 +383,8 @@ class DefaultPass:
             t_cur = int(self.cur[j])
             begun = self.claim_k[j] == (tl.first[t_cur] if step > 0 else tl.last[t_cur])
             after_gap = (self.claim_k[j] - self.claim_prev[j]) * step > 1 or begun
+            # only for a while: fresh candidates begin within fresh_frames of the claim
+            after_gap = after_gap and (k - self.claim_k[j]) * step <= self.fresh_frames + self.swap_window
             if err_block <= 0.5 * self.tol and not after_gap:
                 continue
             # candidates: fragments starting in the block, and the unclaimed points at its first frame
@@ -408,27 +411,28 @@ class DefaultPass:
                 if t_new in self.banned[j] or t_new == self.cur[j]:
                     continue
                 key = (j, int(self.cur[j]), t_new, f0 // self.swap_window)  # re-check once per window
-                if key in self.swap_checked:
-                    continue
-                self.swap_checked.add(key)
-                if best is not None and r0 >= best[0]:
+                if key in self.swap_checked or (best is not None and r0 >= best[0]):
                     continue
                 spacing = self._spacing_errors(j, nb, t_new, f0, step)
-                if spacing is None:
+                if spacing is None:  # too few frames to tell yet: look again in a later block
                     continue
+                self.swap_checked.add(key)
                 err_new, err_cur, frames, p_new, p_cur = spacing
+                if err_cur > 0.5 * self.tol and err_new < 0.5 * err_cur:  # the ridden one breaks the spacing
+                    best = (r0, j, t_new)
+                    break
                 # a fresh claim (after a gap, or a fragment just begun) is questioned more readily: of two
-                # fragments that appeared together, the one keeping the spacing better is the end
-                floor = (FRESH_SPACING_FLOOR if fresh else 0.5) * self.tol
-                by_spacing = err_cur > floor and err_new < 0.5 * err_cur
-                if not (by_spacing or (fresh and err_new <= err_cur + 0.5 * self.tol)):
+                # fragments that appeared together, the one keeping the spacing better (and not further from
+                # the end's place in the rope's shape) is the end, or the one far nearer that place
+                if not (fresh and err_new <= err_cur + 0.5 * self.tol):
                     continue
                 loc = self._local_carry(j, step, frames)
                 loc_new = loc_cur = None
                 if loc is not None:
                     loc_new = float(np.sqrt(((p_new - loc) ** 2).sum(axis=1)).mean())
                     loc_cur = float(np.sqrt(((p_cur - loc) ** 2).sum(axis=1)).mean())
-                by_spacing &= loc_new is None or loc_new <= loc_cur
+                by_spacing = (err_cur > FRESH_SPACING_FLOOR * self.tol and err_new < 0.5 * err_cur
+                              and (loc_new is None or loc_new <= loc_cur))
                 by_shape = (loc_new is not None and fresh and loc_cur > self.tol and loc_new < 0.5 * loc_cur
                             and err_new <= err_cur + 0.5 * self.tol)
                 if by_spacing or by_shape:
@@ -688,14 +692,30 @@ class DefaultPass:
         # further observed neighbours: prefer a rope that is not folded back on itself (keeps the order)
         err += FOLD_WEIGHT * np.where((has_l & ~adj_l)[:, None], np.maximum(0.0, 1.0 - to_l / dl[:, None]), 0.0)
         err += FOLD_WEIGHT * np.where((has_r & ~adj_r)[:, None], np.maximum(0.0, 1.0 - to_r / dr[:, None]), 0.0)
-        # a tracklet seen together with the trace's last point is another marker, unless that point was
-        # a short fragment (a ghost, or a marker seen for a moment): then its sight before counts
-        ct = self.tl.point_tracklet[cidx]
+        # a tracklet seen together with the trace's last point is another marker, unless (offline, where
+        # a wrong claim is undone when it breaks the spacing) that point was a short fragment (a ghost,
+        # or a marker seen for a moment) and the tracklet began after it, while the trace rode it (the
+        # trace never had the choice): then the trace's sight before the short fragment counts
+        tl = self.tl
+        ct = tl.point_tracklet[cidx]
         lk = geom["lk"]
-        last_pt = self.a.pidx[lk, free]
-        short = (last_pt >= 0) & (self.tl.length[self.tl.point_tracklet[np.maximum(last_pt, 0)]] < self.swap_window)
-        lk = np.where(short & (self.claim_prev[free] != self.k0), self.claim_prev[free], lk)
-        ok &= ~((self.tl.first[ct][None, :] <= lk[:, None]) & (lk[:, None] <= self.tl.last[ct][None, :]))
+
+        def seen_at(frames):  # (Fr, P): candidate tracklet exists at each trace's frame
+            return (tl.first[ct][None, :] <= frames[:, None]) & (frames[:, None] <= tl.last[ct][None, :])
+
+        other = seen_at(lk)
+        if not self.res.online:
+            last_t = tl.point_tracklet[np.maximum(self.a.pidx[lk, free], 0)]
+            short = (self.a.pidx[lk, free] >= 0) & (tl.length[last_t] < self.swap_window) \
+                & (self.claim_prev[free] != self.k0)
+            if short.any():
+                if self.step > 0:
+                    after = tl.first[ct][None, :] > tl.first[last_t][:, None]
+                else:
+                    after = tl.last[ct][None, :] < tl.last[last_t][:, None]
+                exempt = short[:, None] & after
+                other = np.where(exempt, seen_at(self.claim_prev[free]), other)
+        ok &= ~other
         for i, j in enumerate(free.tolist()):
             if self.banned[j]:
                 ok[i] &= ~np.isin(ct, np.fromiter(self.banned[j], dtype=np.int64))
