@@ -492,18 +492,25 @@ def rope_end_objects(take) -> list:
     return [traces[0], traces[-1]]
 
 
-def guess_bvh_scale(context, armature, markers) -> tuple[str, float, float]:
+def guess_bvh_scale(context, armature, markers, capture_fps: float, skeleton_fps: float):
     """(unit name, metres per unit, size ratio) of a BVH imported at scale 1, from the character markers.
 
-    markers: (G, M, 3) character paths in Blender metres, NaN where absent.
-    The joints are every bone head at up to 60 frames spread over the action.
+    markers: (G, M, 3) character paths in Blender metres on the capture's
+    grid, NaN where absent. Sizes come from every bone head at up to 60
+    frames spread over the action; the residual test from the end joints
+    over the whole action (:func:`ropemocap_addon.core.align.guess_unit_scale`).
     Raises SkeletonError when there is too little to compare.
     """
     first, last = action_frame_range(armature)
     frames = np.unique(np.linspace(first, last, min(60, last - first + 1)).round())
     joints = sample_bone_heads(context.scene, armature, [b.name for b in armature.data.bones], frames)
+    ends = end_joints(armature)
+    end_paths = None
+    if ends:
+        end_paths = align.resample_paths(
+            sample_bone_heads(context.scene, armature, ends, np.arange(first, last + 1)), skeleton_fps, capture_fps)
     try:
-        return align.guess_unit_scale(joints, markers)
+        return align.guess_unit_scale(joints, markers, end_paths=end_paths)
     except ValueError as exc:
         raise SkeletonError(f"{armature.name}: the BVH's length unit could not be guessed ({exc}); "
                             "give it (metres per unit)") from None
@@ -560,9 +567,9 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
         scale = float(options["scale"]) / UNIT_TO_METRES[options["units"]]
     elif scale is None:
         # BVH states no unit: import at 1, compare the body's size with the markers', import again
-        armature, _ = import_skeleton(context, skeleton_path, global_scale=1.0, **axis_options)
+        armature, file_fps = import_skeleton(context, skeleton_path, global_scale=1.0, **axis_options)
         try:
-            unit, scale, ratio = guess_bvh_scale(context, armature, markers)
+            unit, scale, ratio = guess_bvh_scale(context, armature, markers, session.fps, file_fps)
         finally:
             _remove_armature(armature)
         unit_note = f"BVH unit {unit} (guessed: then the skeleton is {ratio:.2f}x the markers' size)"

@@ -107,7 +107,8 @@ def pick_rope_markers(context, objects):
     heights = to_blender(session.points[rows], options)[:, 2]
     # Along the rope, from the higher end: the order the tracker gives its traces (trace 0 first).
     file_points = session.points[rows].astype(np.float64)
-    order = chain.orient_high_end_first(chain.chain_order(file_points), file_points, session.up_index)
+    order = chain.orient_high_end_first(chain.chain_order(file_points), file_points, session.up_index,
+                                        tie=chain.END_TIE_M / session.metres_per_unit)
     props = scene.ropemocap
     _store_rope_markers(props, [(present[i], float(heights[i])) for i in order])
     props.init_frame = frame

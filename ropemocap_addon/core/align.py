@@ -83,24 +83,46 @@ def body_size(points, max_frames: int = 60) -> float:
     return float(np.median(sizes)) if sizes else float("nan")
 
 
-def guess_unit_scale(joint_points, marker_points, units=None) -> tuple[str, float, float]:
-    """The skeleton file's length unit, from the size of the body it describes.
+def guess_unit_scale(joint_points, marker_points, units=None, end_paths=None,
+                     max_ratio: float = 3.0) -> tuple[str, float, float]:
+    """The skeleton file's length unit, from the body it describes and the markers it was solved from.
 
     joint_points: (S, J, 3) joint positions in the skeleton file's own unit
     (imported with scale 1); marker_points: (F, M, 3) the character markers
-    in metres (NaN where missing). The unit of `units` (name -> metres per
-    unit, default :data:`SKELETON_UNITS`) whose scaled skeleton is closest
-    in size (:func:`body_size`, by ratio) to the markers wins; the offset in
-    time between the two does not matter. Returns (unit name, metres per
-    unit, size ratio skeleton / markers at that unit: near 1 when plausible).
+    in metres, NaN where missing. `units`: name -> metres per unit (default
+    :data:`SKELETON_UNITS`). First the size test: the units that make the
+    skeleton within `max_ratio` times the markers' size (:func:`body_size`;
+    a time offset between the two does not matter) are plausible (all of
+    them when none is). Then, when `end_paths` is given ((S', E, 3) end-joint
+    paths in the file's unit on the capture's frame grid, as for
+    :func:`find_offset`) and more than one unit is plausible, the unit whose
+    best alignment leaves the smallest residual wins: only the right scale
+    puts the joints a skin's depth from their markers (sizes alone confuse
+    cm and inch when the marker set holds a few stray points). Otherwise the
+    size ratio closest to 1 wins.
+    Returns (unit name, metres per unit, size ratio skeleton / markers at that unit).
     Raises ValueError when either side has no frame with 3 points.
     """
     units = dict(SKELETON_UNITS if units is None else units)
     joint_size, marker_size = body_size(joint_points), body_size(marker_points)
     if not (np.isfinite(joint_size) and np.isfinite(marker_size) and joint_size > 0 and marker_size > 0):
         raise ValueError("cannot compare the skeleton's size with the markers': too few joints or markers")
-    name = min(units, key=lambda u: abs(np.log(joint_size * units[u] / marker_size)))
-    return name, float(units[name]), float(joint_size * units[name] / marker_size)
+    ratio = {u: joint_size * m / marker_size for u, m in units.items()}
+    plausible = [u for u in units if 1.0 / max_ratio <= ratio[u] <= max_ratio] or list(units)
+    plausible.sort(key=lambda u: abs(np.log(ratio[u])))
+    name = plausible[0]
+    if end_paths is not None and len(plausible) > 1:
+        end_paths = np.asarray(end_paths, dtype=np.float64)
+        residuals = {}
+        for u in plausible:
+            try:
+                residuals[u] = find_offset(end_paths * units[u], marker_points, refine_window=0).residual
+            except ValueError:
+                continue
+        finite = [u for u in residuals if np.isfinite(residuals[u])]
+        if finite:
+            name = min(finite, key=residuals.get)
+    return name, float(units[name]), float(ratio[name])
 
 
 def resample_paths(paths, src_fps: float, dst_fps: float) -> np.ndarray:

@@ -45,8 +45,9 @@ How a pass works (forward; the backward pass is the same with time reversed):
   marker throughout, so its samples from the claim on become invented and the
   trace predicts again from its last trusted sight. A tracklet taken at frame k
   that began while the trace was invented fills the trace back to where it began
-  (:meth:`_backfill`). Gate (c) below looks past a short fragment (a ghost) the
-  trace rode last, to its sight before it.
+  (:meth:`_backfill`). Offline, gate (c) below looks past a short fragment (a
+  ghost) the trace rode last, to its sight before it, for fragments that began
+  while the trace rode the short one.
 * Merged markers (two rope markers seen as one point): the point goes to one
   trace, the other is invented (never two traces on one point).
 * A trace that finds nothing is invented at its prediction (pulled back within
