@@ -1,26 +1,25 @@
 """Turn a RopeSelection into the rope's points at the init frame, with clear errors.
 
 Automatic detection (no commercial tool has it) looks, at the init frame, for
-the longest chain of points that (a) stay still over the init window and
-(b) are evenly spaced along the chain (a rope's markers are taped at regular
-intervals; a body's markers are not). It reports a confidence and refuses
-when unsure instead of picking character markers.
+the chain of points that (a) stay still over the init window and (b) are
+evenly spaced along the chain, chords never longer than the spacing (a rope's
+markers are taped at regular intervals; a body's markers sit in clusters at
+varied distances): autodetect.py. It reports a confidence and refuses when
+unsure instead of picking character markers.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .chain import pairwise_distances
+from .autodetect import MIN_CONFIDENCE, detect_chain
 from .errors import TrackError
 from .init_phase import MIN_MARKERS, follow_average
 
-#: Auto detection: a point "moves little" when it stays within this of its window average.
+#: Auto detection: a point "moves little" when it stays within this (m) of its window average.
 AUTO_STILL_M = 0.05
-#: ... chain edges whose length is within this fraction of the chain's spacing.
-AUTO_SPACING_TOL = 0.2
-#: ... refuse below this confidence.
-AUTO_MIN_CONFIDENCE = 0.5
+#: ... refuse below this confidence (0..1, see autodetect.py for how it is made).
+AUTO_MIN_CONFIDENCE = MIN_CONFIDENCE
 
 
 def init_frame_index(session, init_frame: int) -> int:
@@ -99,20 +98,21 @@ def _by_box(session, box, k0: int) -> np.ndarray:
 
 
 def detect_rope(session, k0: int, res) -> tuple[np.ndarray, str]:
-    """Find the rope at frame index k0 -> ((R,) point indices, note with the confidence).
+    """Find the rope at frame index k0 -> ((R,) sorted point indices, note with the confidence).
 
-    Raises TrackError when no chain is found or the confidence is below
-    AUTO_MIN_CONFIDENCE. Chains score markers × evenness (1 − CV/0.15 of their
-    spacings); confidence = (markers: 0 at 2, 1 at ≥ 8) × (evenness) × (uniqueness:
-    1 − score of the best disjoint other chain / this one's). A chain only grows
-    through segments that turn less than AUTO_MAX_TURN, so a rope never continues
-    into a body's scattered markers.
+    Candidates are the points of frame k0 that can be followed through the init
+    window (res.init_window frames) and stay within AUTO_STILL_M of their
+    average; among their averages `autodetect.detect_chain` finds the evenly
+    spaced chain (see that module for the score and the confidence).
+    Raises TrackError, saying what to do instead, when there are too few still
+    points, no chain, or the confidence is below AUTO_MIN_CONFIDENCE.
     """
     frame_no = int(session.frame_numbers[k0])
     o0, o1 = int(session.offsets[k0]), int(session.offsets[k0 + 1])
     all_idx = np.arange(o0, o1, dtype=np.int64)
     if len(all_idx) < MIN_MARKERS:
-        raise TrackError(f"automatic detection: frame {frame_no} has only {len(all_idx)} points")
+        raise TrackError(f"automatic detection: frame {frame_no} has only {len(all_idx)} points: "
+                         f"{_WHAT_TO_DO}")
     idx, pos = follow_average(session, all_idx, k0, res.init_window, res.units(res.gamma_m))
     seen = (idx >= 0).sum(axis=0)
     avg = pos.mean(axis=0)
@@ -120,85 +120,23 @@ def detect_rope(session, k0: int, res) -> tuple[np.ndarray, str]:
     still = (seen >= res.init_window - res.max_temp_markers) & (spread <= res.units(AUTO_STILL_M))
     cand = np.flatnonzero(still)
     if len(cand) < MIN_MARKERS:
-        raise TrackError(f"automatic detection found no still chain of points at frame {frame_no}: choose an init "
-                         f"frame where the rope hangs still, or select it with --select-ids/--select-box")
-    p = avg[cand]
-    dist = pairwise_distances(p)
-    chains = _smooth_chains(p, dist, res.units(0.01))
-    if not chains:
+        raise TrackError(f"automatic detection found no still chain of points at frame {frame_no} (only "
+                         f"{len(cand)} of {len(all_idx)} points stay within {AUTO_STILL_M * 100:.0f} cm over the "
+                         f"{res.init_window}-frame init window): choose an init frame where the rope hangs or lies "
+                         f"still, or {_WHAT_TO_DO}")
+    det = detect_chain(avg[cand] * session.metres_per_unit, session.up_index)
+    if det is None:
         raise TrackError(f"automatic detection found no evenly spaced chain of still points at frame {frame_no}: "
-                         f"select the rope with --select-ids or --select-box")
-    def score(c):  # markers × evenness: a long, regular chain
-        return c[0] * max(0.0, 1.0 - c[5] / 0.15)
-
-    chains.sort(key=lambda c: (score(c), c[0]), reverse=True)
-    n_best, _, key, path, spacing, cv = chains[0]
-    others = [c for c in chains if not set(c[2]) & set(key)]
-    score_other = score(others[0]) if others else 0.0
-    c_markers = min(1.0, (n_best - 2) / 6.0)
-    c_even = max(0.0, 1.0 - cv / 0.15)
-    c_unique = 1.0 - score_other / score(chains[0]) if score(chains[0]) > 0 else 0.0
-    confidence = c_markers * c_even * c_unique
-    note = (f"auto: {n_best} rope markers at frame {frame_no}, spacing {spacing * session.metres_per_unit:.3f} m "
-            f"(CV {cv:.1%}), confidence {confidence:.2f} (markers {c_markers:.2f}, evenness {c_even:.2f}, "
-            f"uniqueness {c_unique:.2f})")
-    if confidence < AUTO_MIN_CONFIDENCE:
-        raise TrackError(f"automatic detection is unsure at frame {frame_no} ({note}): select the rope with "
-                         f"--select-ids or --select-box")
-    return np.sort(all_idx[cand[path]]), note
+                         f"{_WHAT_TO_DO}")
+    note = (f"auto: {len(det.path)} rope markers at frame {frame_no}, spacing {det.spacing_m:.3f} m, "
+            f"confidence {det.confidence:.2f} (markers {det.markers_term:.2f}, regularity {det.regularity:.2f}, "
+            f"uniqueness {det.uniqueness:.2f}; refused below {AUTO_MIN_CONFIDENCE})")
+    if det.remarks:
+        note += "; " + "; ".join(det.remarks)
+    if det.confidence < AUTO_MIN_CONFIDENCE:
+        raise TrackError(f"automatic detection is unsure at frame {frame_no} ({note}): {_WHAT_TO_DO}")
+    return np.sort(all_idx[cand[det.path]]), note
 
 
-#: Auto detection: consecutive rope segments turn by less than this (radians); a body's markers do not line up.
-AUTO_MAX_TURN = np.radians(50.0)
-
-
-def _smooth_chains(p: np.ndarray, dist: np.ndarray, min_spacing: float) -> list:
-    """Chains of points with near-constant spacing and smooth turning, grown greedily.
-
-    For each candidate spacing l (every point's nearest-neighbour distance), pairs
-    within AUTO_SPACING_TOL·l of l are the allowed segments; from every allowed
-    segment the chain grows at both ends by the allowed segment turning least
-    (below AUTO_MAX_TURN). Returns tuples (n, -cv, key, path, mean spacing, cv).
-    """
-    n = len(p)
-    d = dist + np.diag(np.full(n, np.inf))
-    cands = np.sort(d.min(axis=1))
-    spacings: list[float] = []
-    for c in cands:
-        if c > min_spacing and (not spacings or c > spacings[-1] * (1 + AUTO_SPACING_TOL / 2)):
-            spacings.append(float(c))
-    chains = []
-    seen = set()
-    for spacing in spacings:
-        allowed = np.abs(d - spacing) <= AUTO_SPACING_TOL * spacing
-        nbrs = [np.flatnonzero(allowed[i]) for i in range(n)]
-        for i in range(n):
-            for j in nbrs[i].tolist():
-                if j < i:
-                    continue
-                path = [i, j]
-                for _ in range(2):  # grow the tail, then (reversed) the other end
-                    while True:
-                        a, b = path[-2], path[-1]
-                        u = p[b] - p[a]
-                        best, best_turn = -1, AUTO_MAX_TURN
-                        for c in nbrs[b].tolist():
-                            if c in path:
-                                continue
-                            v = p[c] - p[b]
-                            cosang = float(u @ v) / (np.linalg.norm(u) * np.linalg.norm(v))
-                            turn = float(np.arccos(np.clip(cosang, -1.0, 1.0)))
-                            if turn < best_turn:
-                                best, best_turn = c, turn
-                        if best < 0:
-                            break
-                        path.append(best)
-                    path.reverse()
-                key = tuple(sorted(path))
-                if len(path) < MIN_MARKERS or key in seen:
-                    continue
-                seen.add(key)
-                seg = dist[path[:-1], path[1:]]
-                cv = float(seg.std() / seg.mean())
-                chains.append((len(path), -cv, key, path, float(seg.mean()), cv))
-    return chains
+_WHAT_TO_DO = ("select the rope's markers yourself (--select-ids NAME ... or --select-box X0 Y0 Z0 X1 Y1 Z1; in "
+               "Blender pick them and use Set Rope Markers from Selection)")
