@@ -63,15 +63,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="capture frame number where the skeleton file's frame 0 lies (BVH: its first frame; "
                              "FBX: time 0); default: found by matching its wrists/hands/feet to the character markers")
     parser.add_argument("--skeleton-scale", type=float, metavar="M",
-                        help="metres per skeleton unit (default: BVH guessed from the body size against the character markers; "
-                             "FBX as it states)")
+                        help="metres per skeleton unit (default: a BVH's unit is guessed from its body's size and "
+                             "fit against the character markers; an FBX's is the one it states)")
     parser.add_argument("--skeleton-up", choices=("Y", "Z"), default="Y",
                         help="the skeleton file's up axis (default Y, the BVH/FBX convention)")
     parser.add_argument("--no-attach", action="store_true",
                         help="do not attach rope ends that stay near a hand to the hand bone")
-    parser.add_argument("--hand-radius", type=float, default=0.05, metavar="M",
+    parser.add_argument("--hand-radius", type=float, metavar="M",
                         help="a rope end within this distance (metres) of a hand for most of the take is "
-                             "attached to it (default 0.05)")
+                             "attached to it (default: from the rope, a hand's reach of 12 cm plus the length "
+                             "of the rope's end segment)")
     parser.add_argument("--preview", metavar="DIR", help="render preview PNGs and a contact sheet into DIR")
     parser.add_argument("--preview-frames", type=int, default=6, metavar="N",
                         help="how many frames the preview shows, spread over the take (default 6)")

@@ -31,7 +31,10 @@ the skeleton on the capture's clock and in its space:
   ``ropemocap_spread_m``) for the panel.
 * Rope ends: an end that stays within a radius of a hand bone for most of
   the take follows that bone while it is held (Copy Location onto an empty
-  parented to the bone, influence keyed on the held frames).
+  parented to the bone, influence keyed on the held frames). The radius
+  comes from the rope by default (:func:`ropemocap_addon.core.align.hold_radius`:
+  a hand's reach plus the end segment's length), so a rope held by a handle,
+  or marked some way from its end, is found too.
 
 Coordinates here are Blender world metres, Z up. "Capture index" k is the
 k-th frame on the take's contiguous frame grid (file frame number minus the
@@ -95,7 +98,8 @@ class SkeletonAlignment:
     def message(self) -> str:
         how = "found" if self.automatic else "given"
         unit = f"{self.unit_note}, " if self.unit_note else ""
-        return (f"skeleton {self.armature.name}: {unit}{self.skeleton_fps:g} fps resampled to {self.capture_fps:g} fps, "
+        return (f"skeleton {self.armature.name}: {unit}"
+                f"{self.skeleton_fps:g} fps resampled to {self.capture_fps:g} fps, "
                 f"offset {self.offset:g} capture frames ({how}), residual {self.residual_m * 1000:.1f} mm "
                 f"(varying by {self.spread_m * 1000:.1f} mm) over {len(self.joints)} end joints")
 
@@ -356,14 +360,16 @@ def hand_bones(armature) -> list[str]:
     return [names[i] for i in align.pick_joints(names, align.HAND_WORDS)]
 
 
-def find_rope_holds(context, armature, rope_ends, frames, *, radius_m: float = 0.05,
-                    min_fraction: float = 0.6, rope_paths=None):
-    """Which rope end objects stay within `radius_m` of a hand bone for most of the take.
+def find_rope_holds(context, armature, rope_ends, frames, *, radius_m: float | None = None,
+                    min_fraction: float = 0.6, rope_paths=None, neighbours=None):
+    """Which rope end objects stay within a radius of a hand bone for most of the take.
 
     rope_ends: objects (usually the first and last rope trace); frames: scene
     frames to compare at; rope_paths: optional (len(frames), E, 3) known
-    positions (otherwise sampled from the objects). Returns a list of
-    (rope end object, bone name, HandHold).
+    positions (otherwise sampled from the objects). radius_m: metres, or
+    None: per end from the rope (:func:`ropemocap_addon.core.align.hold_radius`
+    with `neighbours`, the trace next to each end; without them, a hand's
+    reach plus 20 cm). Returns a list of (rope end object, bone name, HandHold).
     """
     hands = hand_bones(armature)
     if not hands or not rope_ends:
@@ -372,21 +378,30 @@ def find_rope_holds(context, armature, rope_ends, frames, *, radius_m: float = 0
     hand_paths = sample_bone_heads(scene, armature, hands, frames)
     if rope_paths is None:
         rope_paths = sample_object_paths(scene, rope_ends, frames)
+    if radius_m is None and neighbours:
+        radius_m = align.hold_radius(rope_paths, sample_object_paths(scene, neighbours, frames))
+    elif radius_m is None:
+        radius_m = align.HAND_REACH_M + 0.2
     holds = align.find_hand_holds(rope_paths, hand_paths, radius=radius_m, min_fraction=min_fraction)
     return [(rope_ends[h.rope_end], hands[h.hand], h) for h in holds]
 
 
 def attach_to_bone(context, rope_end, armature, bone_name, frames, held=None, take=None) -> bpy.types.Object:
-    """Make `rope_end` follow `bone_name` while it is held, keeping its mean offset from the bone.
+    """Make `rope_end` follow `bone_name` while it is held, moving as it moved relative to the bone.
 
     frames: (G,) scene frames; held: (G,) bool, the frames the hand holds the
     end (None: all). A small empty ("<rope end> hold") is parented to the
-    bone at the rope end's mean position in the bone's own space over the held
-    frames; the rope end gets a Copy Location constraint "Hold" onto it, its
-    influence keyed 1 where held and 0 elsewhere (CONSTANT keys at the
-    changes only). The tracked keys stay (mute the constraint to see them); the
-    hook on the rope curve follows the end. When the skeleton is retargeted,
-    parent the hold empty to the new hand bone.
+    bone; its location is keyed, on every held frame, to the rope end's
+    tracked position in the bone's own space (rest value: the mean of those),
+    so with this skeleton the end stays exactly where it was tracked, and with
+    a retargeted one it keeps its motion relative to the hand (a rope end
+    marked on the rope some way past the grip swings about the fist: a fixed
+    offset would pin it up to a segment's length off). The rope end gets a
+    Copy Location constraint "Hold" onto the empty, its influence keyed 1
+    where held and 0 elsewhere (CONSTANT keys at the changes only). The
+    tracked keys stay (mute the constraint to see them); the hook on the rope
+    curve follows the end. When the skeleton is retargeted, parent the hold
+    empty to the new hand bone.
     """
     frames = np.asarray(frames)
     held = np.ones(len(frames), dtype=bool) if held is None else np.asarray(held, dtype=bool)
@@ -413,6 +428,7 @@ def attach_to_bone(context, rope_end, armature, bone_name, frames, held=None, ta
     hold.parent_bone = bone_name
     hold.matrix_parent_inverse = Matrix.Identity(4)
     hold.location = Vector(np.mean(local, axis=0))
+    anim_keys.key_vector(hold, "location", frames[held], np.asarray(local, dtype=np.float64).reshape(-1, 3))
     con = rope_end.constraints.new('COPY_LOCATION')
     con.name = "Hold"
     con.target = hold
@@ -427,8 +443,9 @@ def attach_to_bone(context, rope_end, armature, bone_name, frames, held=None, ta
     return hold
 
 
-def attach_rope_ends(context, armature, rope_ends, frames, *, radius_m: float = 0.05, min_fraction: float = 0.6,
-                     min_run: int = 30, rope_paths=None, report=None, take=None) -> list[Attachment]:
+def attach_rope_ends(context, armature, rope_ends, frames, *, radius_m: float | None = None,
+                     min_fraction: float = 0.6, min_run: int = 30, rope_paths=None, neighbours=None, report=None,
+                     take=None) -> list[Attachment]:
     """Attach every rope end held by a hand (see :func:`find_rope_holds`) to that hand, while held.
 
     min_run: holds and releases shorter than this many frames are ignored
@@ -436,15 +453,19 @@ def attach_rope_ends(context, armature, rope_ends, frames, *, radius_m: float = 
     """
     attached = []
     for rope_end, bone, hold in find_rope_holds(context, armature, rope_ends, frames, radius_m=radius_m,
-                                                min_fraction=min_fraction, rope_paths=rope_paths):
+                                                min_fraction=min_fraction, rope_paths=rope_paths,
+                                                neighbours=neighbours):
         held = align.clean_runs(hold.near, min_run)
+        if not held.any():  # only brief holds, each shorter than min_run
+            continue
         attach_to_bone(context, rope_end, armature, bone, frames, held=held, take=take)
         attached.append(Attachment(rope_end.name, bone, hold.fraction, hold.mean_distance))
         if report is not None:
-            report({'INFO'}, f"{rope_end.name} follows {bone} (within {radius_m * 100:g} cm for "
+            report({'INFO'}, f"{rope_end.name} follows {bone} (within {hold.radius * 100:.0f} cm for "
                              f"{hold.fraction:.0%} of the take, {hold.mean_distance * 1000:.0f} mm on average)")
     if not attached and report is not None:
-        report({'WARNING'}, f"no rope end stays within {radius_m * 100:g} cm of a hand for {min_fraction:.0%} "
+        within = "its hold radius" if radius_m is None else f"{radius_m * 100:g} cm"
+        report({'WARNING'}, f"no rope end stays within {within} of a hand for {min_fraction:.0%} "
                             "of the take: nothing attached")
     return attached
 
@@ -484,12 +505,23 @@ def character_markers_from_scene(context, take):
     return sample_object_paths(context.scene, markers, frames), [ob.name for ob in markers]
 
 
+def _rope_traces(take) -> list:
+    return sorted(_take_objects(take, "rope_trace"), key=lambda ob: int(ob.get("ropemocap_trace", 0)))
+
+
 def rope_end_objects(take) -> list:
     """The first and last rope trace empties of a take (trace 0, trace R-1)."""
-    traces = sorted(_take_objects(take, "rope_trace"), key=lambda ob: int(ob.get("ropemocap_trace", 0)))
+    traces = _rope_traces(take)
     if len(traces) < 2:
         return traces
     return [traces[0], traces[-1]]
+
+
+def rope_end_neighbours(take) -> list:
+    """The traces next to the ends (trace 1, trace R-2), as :func:`rope_end_objects` lists the ends;
+    [] when the rope has fewer than 3 traces (then no end segment to measure)."""
+    traces = _rope_traces(take)
+    return [traces[1], traces[-2]] if len(traces) >= 3 else []
 
 
 def guess_bvh_scale(context, armature, markers, capture_fps: float, skeleton_fps: float):
@@ -535,7 +567,7 @@ def remove_skeletons(take) -> None:
 
 
 def recombine_take(context, take, skeleton_path, *, start_frame: float | None = None, scale: float | None = None,
-                   up_axis: str = "Y", attach: bool = True, hand_radius_m: float = 0.05, markers=None,
+                   up_axis: str = "Y", attach: bool = True, hand_radius_m: float | None = None, markers=None,
                    marker_names=None, rope_paths=None, report=None):
     """Import `skeleton_path` beside `take`, align it and (optionally) attach the rope ends to its hands.
 
@@ -548,6 +580,8 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     markers/marker_names: (G, M, 3) character paths on the take's grid in
     Blender metres (default: sampled from the take's character empties);
     rope_paths: (G, 2, 3) the rope ends on that grid (default: sampled).
+    hand_radius_m: how near a hand a held end stays (None: from the rope, see
+    :func:`find_rope_holds`).
     Returns (SkeletonAlignment, [Attachment]).
     """
     from . import session_store
@@ -587,10 +621,11 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     if attach:
         attachments = attach_rope_ends(context, armature, ends, frames, radius_m=hand_radius_m,
                                        min_run=max(1, int(round(0.25 * session.fps))), rope_paths=rope_paths,
-                                       report=report, take=take)
+                                       neighbours=rope_end_neighbours(take), report=report, take=take)
     elif ends:
         # not attached now: remember the offer for the panel's "Attach Rope Ends to Hands"
-        holds = find_rope_holds(context, armature, ends, frames, radius_m=hand_radius_m, rope_paths=rope_paths)
+        holds = find_rope_holds(context, armature, ends, frames, radius_m=hand_radius_m, rope_paths=rope_paths,
+                                neighbours=rope_end_neighbours(take))
         armature[PROP_HOLDS] = "; ".join(f"{end.name} -> {bone} ({hold.fraction:.0%})" for end, bone, hold in holds)
         if holds and report is not None:
             report({'INFO'}, f"rope ends near a hand for most of the take: {armature[PROP_HOLDS]} "
@@ -604,7 +639,8 @@ def skeleton_of(take):
     return found[-1] if found else None
 
 
-def attach_take_rope_ends(context, take, *, hand_radius_m: float = 0.05, min_fraction: float = 0.6, report=None):
+def attach_take_rope_ends(context, take, *, hand_radius_m: float | None = None, min_fraction: float = 0.6,
+                          report=None):
     """Attach the take's rope ends to its skeleton's hands (the panel's offer). Returns [Attachment]."""
     from . import session_store
 
@@ -623,6 +659,6 @@ def attach_take_rope_ends(context, take, *, hand_radius_m: float = 0.05, min_fra
     frames = grid_frames(session.frame_numbers, int(options["start_frame"]))
     attached = attach_rope_ends(context, armature, ends, frames, radius_m=hand_radius_m,
                                 min_fraction=min_fraction, min_run=max(1, int(round(0.25 * session.fps))),
-                                report=report, take=take)
+                                neighbours=rope_end_neighbours(take), report=report, take=take)
     armature[PROP_HOLDS] = ""
     return attached

@@ -40,8 +40,8 @@ class ROPEMOCAP_OT_import_skeleton(bpy.types.Operator, ImportHelper):
                     "used when Find Start Frame is off")
     scale_mode: EnumProperty(
         name="Scale", default="CAPTURE",
-        items=[("CAPTURE", "Automatic", "A BVH is in the capture's length unit (as it was solved); "
-                                         "an FBX in the unit it states"),
+        items=[("CAPTURE", "Automatic", "A BVH's unit (m, cm, mm, inch) is guessed from its body's size "
+                                         "and fit against the character markers; an FBX is in the unit it states"),
                ("CUSTOM", "Custom", "Metres per skeleton unit, given below")],
         description="The skeleton file's length unit")
     scale: FloatProperty(name="Metres per Unit", default=0.01, min=1e-6, max=1e3,
@@ -55,8 +55,9 @@ class ROPEMOCAP_OT_import_skeleton(bpy.types.Operator, ImportHelper):
         name="Attach Rope Ends to Hands", default=False,
         description="Make rope ends that stay near a hand for most of the take follow that hand bone")
     hand_radius: FloatProperty(
-        name="Hand Radius", default=0.05, min=0.005, max=0.5, subtype='DISTANCE', unit='LENGTH',
-        description="A rope end this close to a hand (metres) counts as held")
+        name="Hand Radius", default=0.0, min=0.0, max=1.0, subtype='DISTANCE', unit='LENGTH',
+        description="A rope end this close to a hand (metres) counts as held; 0: from the rope "
+                    "(a hand's reach of 12 cm plus the length of the rope's end segment)")
 
     @classmethod
     def poll(cls, context):
@@ -68,7 +69,7 @@ class ROPEMOCAP_OT_import_skeleton(bpy.types.Operator, ImportHelper):
             alignment, attached = recombine.recombine_take(
                 context, take, self.filepath, start_frame=None if self.auto_offset else self.start_frame,
                 scale=self.scale if self.scale_mode == "CUSTOM" else None, up_axis=self.up_axis,
-                attach=self.attach, hand_radius_m=self.hand_radius, report=self.report)
+                attach=self.attach, hand_radius_m=self.hand_radius or None, report=self.report)
         except (recombine.SkeletonError, LookupError) as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
@@ -84,8 +85,9 @@ class ROPEMOCAP_OT_attach_rope_ends(bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     hand_radius: FloatProperty(
-        name="Hand Radius", default=0.05, min=0.005, max=0.5, subtype='DISTANCE', unit='LENGTH',
-        description="A rope end this close to a hand (metres) counts as held")
+        name="Hand Radius", default=0.0, min=0.0, max=1.0, subtype='DISTANCE', unit='LENGTH',
+        description="A rope end this close to a hand (metres) counts as held; 0: from the rope "
+                    "(a hand's reach of 12 cm plus the length of the rope's end segment)")
     min_fraction: FloatProperty(
         name="Held For", default=0.6, min=0.05, max=1.0, subtype='FACTOR',
         description="Share of the take a rope end must stay near the hand")
@@ -97,7 +99,7 @@ class ROPEMOCAP_OT_attach_rope_ends(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            attached = recombine.attach_take_rope_ends(context, _take(context), hand_radius_m=self.hand_radius,
+            attached = recombine.attach_take_rope_ends(context, _take(context), hand_radius_m=self.hand_radius or None,
                                                        min_fraction=self.min_fraction, report=self.report)
         except (recombine.SkeletonError, LookupError) as exc:
             self.report({'ERROR'}, str(exc))

@@ -1,12 +1,17 @@
 """Pictures of a take: Workbench renders of chosen frames and a contact sheet.
 
 Empties and armatures do not render, so for each frame we make temporary
-stand-ins: a small octahedron per visible marker empty (grey for the
-character, orange for rope traces), a thin stick per bone of each armature
-(blue), and the rope curve itself gets a round bevel while rendering (red).
+stand-ins: a small octahedron per visible marker empty (charcoal for the
+character, orange for rope traces), a stick per bone of each armature
+(blue), and the rope curve itself gets a round
+bevel while rendering (red). Stand-in sizes are set in pixels (a marker a
+few pixels across whatever the take's extent). The camera is orthographic,
+fitted to what is drawn over the rendered frames as seen from its
+direction (a sphere around the bounding box leaves the figure small).
 Everything temporary is removed and every render setting put back
-afterwards, so the saved scene is unchanged. Workbench works headless (about
-2 s for a 320 x 240 frame on this kind of CPU machine); EEVEE does not.
+afterwards, so the saved scene is unchanged. Workbench works headless (well
+under a second for a 480 x 360 frame on this kind of CPU machine); EEVEE
+does not.
 
 The contact sheet is tiled with numpy from the rendered PNGs (read with
 ``bpy.data.images.load``) and written by :func:`write_png` (zlib, no PIL).
@@ -27,12 +32,14 @@ from . import tags
 
 #: Object colours (RGBA, Workbench "Object" colour mode).
 COLOURS = {
-    "marker": (0.55, 0.55, 0.55, 1.0),
+    "marker": (0.12, 0.12, 0.12, 1.0),
     "rope_trace": (1.0, 0.55, 0.1, 1.0),
-    "bone": (0.15, 0.35, 0.9, 1.0),
-    "rope_curve": (0.85, 0.1, 0.1, 1.0),
+    "bone": (0.15, 0.4, 0.95, 1.0),
+    "rope_curve": (0.9, 0.08, 0.08, 1.0),
 }
-BACKGROUND = (0.93, 0.93, 0.93)
+BACKGROUND = (0.96, 0.96, 0.96)
+#: default preview size (pixels): six of them make a contact sheet about 1450 x 730
+PREVIEW_RESOLUTION = (480, 360)
 PROXY_ROLE = "render_proxy"
 
 #: octahedron: 6 vertices, 8 triangles (a marker's stand-in)
@@ -201,8 +208,8 @@ def remove_stand_ins(objects) -> None:
 # --- camera ------------------------------------------------------------------------
 
 
-def scene_bounds(scene, frames) -> tuple[np.ndarray, float]:
-    """Centre (3,) and radius (metres) of everything drawn over `frames`."""
+def scene_points(scene, frames) -> np.ndarray:
+    """(P, 3) world points of everything drawn over `frames` (markers, rope traces, bones)."""
     pts = []
     for frame in frames:
         scene.frame_set(int(frame))
@@ -210,28 +217,60 @@ def scene_bounds(scene, frames) -> tuple[np.ndarray, float]:
             pts.append(arr)
         segs = _bone_segments(scene)
         pts.append(segs.reshape(-1, 3))
-        for ob in scene.objects:
-            if ob.type == 'CURVE' and not ob.hide_render:
-                pts.append(np.array([ob.matrix_world @ Vector(c) for c in ob.bound_box]))
-    pts = np.concatenate([p for p in pts if len(p)]) if any(len(p) for p in pts) else np.zeros((1, 3))
+        # (not the rope curve's bound_box: a hooked curve reports its rest box, -1..1 m; the curve
+        # runs through the rope traces, which are in `pts` already)
+    pts = [p for p in pts if len(p)]
+    return np.concatenate(pts) if pts else np.zeros((1, 3))
+
+
+def scene_bounds(scene, frames) -> tuple[np.ndarray, float]:
+    """Centre (3,) and radius (metres) of everything drawn over `frames`."""
+    pts = scene_points(scene, frames)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     return (lo + hi) / 2.0, max(float(np.linalg.norm(hi - lo)) / 2.0, 0.25)
 
 
-def framing_camera(scene, frames, direction=(0.9, -1.6, 0.7), bounds=None):
-    """A temporary camera looking at everything drawn over `frames` from front-right, above."""
-    centre, radius = bounds if bounds is not None else scene_bounds(scene, frames)
+#: the preview camera looks from front-right, a little above (Blender axes: front is -Y)
+CAMERA_DIRECTION = (1.2, -1.0, 0.35)
+
+
+def framing_camera(scene, frames, direction=CAMERA_DIRECTION, bounds=None, points=None, margin=0.06):
+    """A temporary orthographic camera from `direction` fitting everything drawn over `frames`.
+
+    points: (P, 3) what must be in view (default: :func:`scene_points`);
+    `bounds` (centre, radius), when given instead, is fitted as a sphere.
+    `margin`: share of the picture left free on each side. The camera's
+    ortho_scale (metres across the picture's wider side) is stored on it as
+    ``cam.data.ortho_scale``.
+    """
+    if points is None:
+        if bounds is not None:
+            centre, radius = bounds
+            points = np.asarray(centre, dtype=np.float64) + radius * np.vstack([np.eye(3), -np.eye(3)])
+        else:
+            points = scene_points(scene, frames)
+    points = np.asarray(points, dtype=np.float64)
+    d = Vector(direction).normalized()
+    rotation = (-d).to_track_quat('-Z', 'Y')
+    basis = np.array(rotation.to_matrix())  # columns: picture right, picture up, towards the camera
+    local = points @ basis  # (P, 3) in the camera's axes
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    width, height = max(hi[0] - lo[0], 0.1), max(hi[1] - lo[1], 0.1)
+    rx, ry = scene.render.resolution_x, scene.render.resolution_y
+    # ortho_scale spans the wider side of the picture (sensor fit AUTO)
+    across = max(width * rx / ry, height) if ry > rx else max(width, height * rx / ry)
     cam_data = bpy.data.cameras.new("_ropemocap_camera")
+    cam_data.type = 'ORTHO'
+    cam_data.ortho_scale = across / (1.0 - 2.0 * margin)
     cam = bpy.data.objects.new("_ropemocap_camera", cam_data)
     tags.tag(cam, PROXY_ROLE)
     scene.collection.objects.link(cam)
-    aspect = scene.render.resolution_y / scene.render.resolution_x
-    half = math.atan(math.tan(cam_data.angle / 2.0) * min(1.0, aspect))  # the narrower half-angle
-    dist = radius / math.sin(half) * 1.05
-    d = Vector(direction).normalized()
-    cam.location = Vector(centre) + d * dist
-    cam.rotation_euler = (-d).to_track_quat('-Z', 'Y').to_euler()
-    cam_data.clip_end = dist * 4 + 10
+    depth = hi[2] - lo[2]
+    at = np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, hi[2] + 1.0])  # in front of everything
+    cam.location = Vector(basis @ at)
+    cam.rotation_euler = rotation.to_euler()
+    cam_data.clip_start = 0.01
+    cam_data.clip_end = depth + 2.0
     return cam
 
 
@@ -272,7 +311,7 @@ def _bevel_curves(scene, depth):
     return changed
 
 
-def render_frames(context, frames, out_dir, *, resolution=(320, 240), prefix="frame",
+def render_frames(context, frames, out_dir, *, resolution=PREVIEW_RESOLUTION, prefix="frame",
                   use_scene_camera: bool = False) -> list[Path]:
     """Render `frames` (scene frames) with Workbench to ``out_dir/<prefix>_<frame>.png``.
 
@@ -300,16 +339,19 @@ def render_frames(context, frames, out_dir, *, resolution=(320, 240), prefix="fr
         world = bpy.data.worlds.new("_ropemocap_world")
         world.color = BACKGROUND
         scene.world = world
-        bounds = scene_bounds(scene, frames)
-        # metres per pixel at the scene's centre: stand-ins a few pixels wide whatever the take's extent
-        size = 2.2 * bounds[1] / min(r.resolution_x, r.resolution_y)
+        points = scene_points(scene, frames)
         if not (use_scene_camera and scene.camera is not None):
-            made_camera = framing_camera(scene, frames, bounds=bounds)
+            made_camera = framing_camera(scene, frames, points=points)
             scene.camera = made_camera
-        bevels = _bevel_curves(scene, depth=1.2 * size)
+            # metres per pixel: stand-ins a few pixels wide whatever the take's extent
+            size = made_camera.data.ortho_scale / max(r.resolution_x, r.resolution_y)
+        else:
+            _centre, radius = scene_bounds(scene, frames)
+            size = 2.2 * radius / min(r.resolution_x, r.resolution_y)
+        bevels = _bevel_curves(scene, depth=1.6 * size)
         for frame in frames:
             scene.frame_set(frame)
-            stand_ins = make_stand_ins(scene, marker_radius=2.0 * size, bone_radius=1.0 * size)
+            stand_ins = make_stand_ins(scene, marker_radius=3.4 * size, bone_radius=1.3 * size)
             try:
                 path = out_dir / f"{prefix}_{frame:05d}.png"
                 r.filepath = str(path)
@@ -338,7 +380,7 @@ def pick_frames(first: int, last: int, count: int = 6) -> list[int]:
     return sorted({int(round(f)) for f in np.linspace(first, last, count)})
 
 
-def preview(context, out_dir, frames=None, *, resolution=(320, 240), prefix="frame", columns=None):
+def preview(context, out_dir, frames=None, *, resolution=PREVIEW_RESOLUTION, prefix="frame", columns=None):
     """Render frames (default: 6 spread over the scene range) and their contact sheet.
 
     Returns (frame PNG paths, contact sheet path ``out_dir/<prefix>_sheet.png``).

@@ -84,7 +84,7 @@ def body_size(points, max_frames: int = 60) -> float:
 
 
 def guess_unit_scale(joint_points, marker_points, units=None, end_paths=None,
-                     max_ratio: float = 3.0) -> tuple[str, float, float]:
+                     max_ratio: float = 6.0) -> tuple[str, float, float]:
     """The skeleton file's length unit, from the body it describes and the markers it was solved from.
 
     joint_points: (S, J, 3) joint positions in the skeleton file's own unit
@@ -99,7 +99,8 @@ def guess_unit_scale(joint_points, marker_points, units=None, end_paths=None,
     best alignment leaves the smallest residual wins: only the right scale
     puts the joints a skin's depth from their markers (sizes alone confuse
     cm and inch when the marker set holds a few stray points). Otherwise the
-    size ratio closest to 1 wins.
+    size ratio closest to 1 wins. (`max_ratio` is loose on purpose: a character set holding
+    stray points looks bigger than the body; the units are 2.54 to 100 times apart.)
     Returns (unit name, metres per unit, size ratio skeleton / markers at that unit).
     Raises ValueError when either side has no frame with 3 points.
     """
@@ -365,6 +366,30 @@ def evaluate_offset(joints, markers, offset: int, matches) -> Alignment:
                      offsets_tried=np.array([offset], dtype=np.int64), costs=np.array([np.nan]))
 
 
+#: How far beyond the hand joint (the wrist, where a BVH hand bone starts) a held rope can
+#: begin: across the fist, or to the end of a short handle (metres).
+HAND_REACH_M = 0.12
+
+
+def hold_radius(end_paths, neighbour_paths, reach: float = HAND_REACH_M) -> np.ndarray:
+    """(E,) per rope end, how far from a hand joint it can be while held, from the rope itself.
+
+    end_paths, neighbour_paths: (F, E, 3) each rope end and the rope marker
+    next to it, NaN where unknown. The end marker sits somewhere on the rope
+    beyond the grip, by up to about one marker spacing (a rope is marked
+    along its length, not at the very end, and the segment past the grip
+    swings): the radius is `reach` plus the end segment's median length.
+    A fixed few centimetres misses a rope held by a handle or marked 20 cm
+    from its end (the sample jump rope's end is 5 to 25 cm from the wrist);
+    a free end is a rope's length away most of the time, far outside this.
+    NaN for an end whose segment length is never known.
+    """
+    seg = np.linalg.norm(np.asarray(end_paths, np.float64) - np.asarray(neighbour_paths, np.float64), axis=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN column gives NaN, said above
+        return reach + np.nanmedian(seg, axis=0)
+
+
 @dataclass
 class HandHold:
     """A rope end that stays near a hand joint for most of the take."""
@@ -372,6 +397,7 @@ class HandHold:
     rope_end: int  #: index into the rope ends passed (0 = first trace, 1 = last)
     hand: int  #: index into the hands passed
     fraction: float  #: share of common frames within `radius`
+    radius: float  #: the radius used for this end
     mean_distance: float  #: mean distance over the frames within `radius`
     #: (3,) mean offset rope end - hand over the frames within `radius`, in the
     #: world axes of the input (the constraint's rest offset is taken in bone space)
@@ -380,20 +406,22 @@ class HandHold:
     near: np.ndarray
 
 
-def find_hand_holds(rope_ends, hands, radius: float, min_fraction: float = 0.6) -> list[HandHold]:
+def find_hand_holds(rope_ends, hands, radius, min_fraction: float = 0.6) -> list[HandHold]:
     """Which rope ends are held by which hands.
 
     rope_ends: (F, E, 3), hands: (F, H, 3), same frames, unit and axes; NaN
-    where unknown. A rope end is held by the hand it stays within `radius` of
-    for at least `min_fraction` of the frames where both are known; each end
-    gets at most one hand and each hand at most one end (the closest pairs win).
+    where unknown. radius: one value, or (E,) one per end (:func:`hold_radius`).
+    A rope end is held by the hand it stays within its radius of for at least
+    `min_fraction` of the frames where both are known; each end gets at most
+    one hand and each hand at most one end (the pairs held longest win).
     """
     rope_ends = np.asarray(rope_ends, dtype=np.float64)
     hands = np.asarray(hands, dtype=np.float64)
+    radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), (rope_ends.shape[1],))
     diff = rope_ends[:, :, None, :] - hands[:, None, :, :]  # (F, E, H, 3)
     dist = np.linalg.norm(diff, axis=3)  # (F, E, H)
     known = np.isfinite(dist)
-    near = known & (dist <= radius)
+    near = known & (dist <= np.where(np.isfinite(radii), radii, -1.0)[None, :, None])
     n_known = known.sum(axis=0)
     fraction = np.where(n_known > 0, near.sum(axis=0) / np.maximum(n_known, 1), 0.0)  # (E, H)
     holds = []
@@ -403,7 +431,7 @@ def find_hand_holds(rope_ends, hands, radius: float, min_fraction: float = 0.6) 
         if fraction[e, h] < min_fraction or e in used_e or h in used_h:
             continue
         sel = near[:, e, h]
-        holds.append(HandHold(rope_end=int(e), hand=int(h), fraction=float(fraction[e, h]),
+        holds.append(HandHold(rope_end=int(e), hand=int(h), fraction=float(fraction[e, h]), radius=float(radii[e]),
                               mean_distance=float(dist[sel, e, h].mean()),
                               mean_offset=diff[sel, e, h].mean(axis=0), near=sel.copy()))
         used_e.add(e)

@@ -91,7 +91,8 @@ def test_build_one_take_end_to_end(tmp_path):
     sheet = tmp_path / "preview" / "take_sheet.png"
     assert sorted(p.name for p in (tmp_path / "preview").glob("take_0*.png")) == [
         "take_00001.png", "take_00100.png", "take_00240.png"]  # capture frames 1, 100, 240 = scene frames
-    assert render.read_image_pixels(sheet).shape == (2 * 240 + 3 * 4, 2 * 320 + 3 * 4, 4)
+    h, w = render.PREVIEW_RESOLUTION[1], render.PREVIEW_RESOLUTION[0]
+    assert render.read_image_pixels(sheet).shape == (2 * h + 3 * 4, 2 * w + 3 * 4, 4)
 
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene

@@ -1,12 +1,17 @@
-"""`build` on a real sample session (the first 4 s of sample_sessions/jump_rope) with its own
-skeleton BVH, cut so that the offset is known: the BVH starting 37 frames into the capture,
-or the capture starting 25 frames into the BVH.
+"""`build` on real sample sessions (the first 4 s of sample_sessions/jump_rope and ribbon_swing)
+with their own skeleton BVH, cut so that the offset is known: the BVH starting 37 frames into
+the capture, or the capture starting 25 frames into the BVH.
 
 What this guards: the sample's BVH is in metres while the capture is in millimetres, the
 character set is whatever the tracker makes of un-indexed fragments, and Blender's importer
 starts the BVH on frame 1. The offset must come out to the frame; the residual must be the
 known distance of the nearest skin marker from each end joint (core.synth.skeleton.MARKERS,
 worked out here from the marker offsets), and that distance must stay constant.
+
+Rope ends: exactly the ends the generator pinned to a hand (its truth's "holders") are
+attached to that hand bone: both jump rope ends (on 12 cm handles, the end marker 5 to 25 cm
+from the wrist), only the held end of the ribbon (its free end is never attached). An attached
+end stays where it was tracked and follows the armature when the armature moves.
 """
 
 from __future__ import annotations
@@ -27,7 +32,6 @@ pytestmark = [
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "sample_sessions"
-SCENARIO = "jump_rope"
 N_FRAMES = 480  # 4 s at 120 fps: the idle stretch (init frame 60) and a few turns of the rope
 END_JOINTS = ("LeftHand", "RightHand", "LeftFoot", "RightFoot", "LeftToe", "RightToe")
 
@@ -61,6 +65,19 @@ def cut_session(src: Path, dst: Path, first: int, count: int) -> None:
                                      fps=session.fps, units=session.units, up_axis=session.up_axis), dst)
 
 
+def held_ends(scenario: str) -> dict[int, str]:
+    """{rope end (0 = first trace, 1 = last): hand bone} for the ends the generator pinned to a hand."""
+    from ropemocap_addon.core.synth import Truth
+
+    holders = Truth.load(SAMPLES / f"{scenario}.truth.npz").metadata["holders"]  # e.g. {"end0": "RightHand"}
+    out = {}
+    for end, holder in holders.items():
+        hand = next((word for word in holder.replace(",", " ").split() if word.endswith("Hand")), None)
+        if hand is not None:
+            out[int(end[-1])] = hand
+    return out
+
+
 def nearest_marker_distance_m(joint: str) -> float:
     """The distance from `joint` to the nearest body marker rigidly placed on it (metres)."""
     from ropemocap_addon.core.synth.skeleton import MARKERS
@@ -69,18 +86,18 @@ def nearest_marker_distance_m(joint: str) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("bvh_first, capture_first", [(37, 0), (0, 25)])
-def test_sample_skeleton_offset_found_to_the_frame(tmp_path, bvh_first, capture_first):
+@pytest.mark.parametrize("scenario, bvh_first, capture_first", [("jump_rope", 37, 0), ("ribbon_swing", 0, 25)])
+def test_sample_skeleton_aligned_and_rope_ends_attached(tmp_path, scenario, bvh_first, capture_first):
     import bpy
 
-    capture = tmp_path / f"{SCENARIO}.csv"
-    cut_session(SAMPLES / f"{SCENARIO}.csv", capture, capture_first, N_FRAMES)
-    bvh = tmp_path / f"{SCENARIO}.bvh"
-    cut_bvh(SAMPLES / f"{SCENARIO}.bvh", bvh, bvh_first, N_FRAMES)
+    capture = tmp_path / f"{scenario}.csv"
+    cut_session(SAMPLES / f"{scenario}.csv", capture, capture_first, N_FRAMES)
+    bvh = tmp_path / f"{scenario}.bvh"
+    cut_bvh(SAMPLES / f"{scenario}.bvh", bvh, bvh_first, N_FRAMES)
     out = tmp_path / "take.blend"
     proc = subprocess.run([sys.executable, "-m", "ropemocap_addon", "build", str(capture), "--out", str(out),
                            "--skeleton", str(bvh), "--init-frame", "60",
-                           "--select-ids", *readme_rope_names(SCENARIO)],
+                           "--select-ids", *readme_rope_names(scenario)],
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert "BVH unit m " in proc.stdout, proc.stdout  # metres, though the capture is in millimetres
@@ -96,4 +113,26 @@ def test_sample_skeleton_offset_found_to_the_frame(tmp_path, bvh_first, capture_
     assert arm["ropemocap_spread_m"] < 2e-3  # a rigid marker: the distance barely varies
     # the armature is in metres: the left hand bone is a real hand's size, not a thousandth of it
     assert 0.03 < arm.data.bones["LeftHand"].length < 0.3
+
+    traces = sorted((ob for ob in bpy.data.objects if ob.get("ropemocap_role") == "rope_trace"),
+                    key=lambda ob: ob["ropemocap_trace"])
+    ends = {0: traces[0], 1: traces[-1]}
+    attached = {e: end.constraints["Hold"].target.parent_bone for e, end in ends.items() if "Hold" in end.constraints}
+    assert attached == held_ends(scenario)
+    scene = bpy.context.scene
+    end = ends[min(attached)]
+    frame = scene.frame_start + 300  # held (the hold starts at the first frame in both takes)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+
+    def where():
+        scene.frame_set(frame)
+        return np.array(end.evaluated_get(depsgraph).matrix_world.translation)
+
+    held_at = where()
+    end.constraints["Hold"].mute = True
+    tracked_at = where()
+    end.constraints["Hold"].mute = False
+    np.testing.assert_allclose(held_at, tracked_at, atol=1e-3)  # with this skeleton: where it was tracked
+    arm.location.x += 0.5
+    np.testing.assert_allclose(where(), tracked_at + [0.5, 0.0, 0.0], atol=1e-3)  # and it follows the armature
     bpy.ops.wm.read_homefile(use_empty=True)

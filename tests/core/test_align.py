@@ -177,3 +177,61 @@ def test_clean_runs():
     lead = np.r_[np.zeros(2, bool), np.ones(10, bool)]
     np.testing.assert_array_equal(align.clean_runs(lead, 4), lead)  # a short start before the hold stays free
     np.testing.assert_array_equal(align.clean_runs(m, 1), m)
+
+
+def body_and_markers(n_frames=300, seed=3):
+    """A hand-made 'body': 8 joints (metres) moving together, markers 3 cm off each joint, plus
+    2 stray markers 1.5 m away (as a character set may hold). Returns joints (F, 8, 3) m, markers (F, 10, 3) m."""
+    rng = np.random.default_rng(seed)
+    rest = rng.uniform(-0.5, 0.5, size=(8, 3)) * [0.5, 1.8, 0.3]  # a body ~1.8 m tall, 0.5 m wide
+    path = smooth_paths(n_frames, 1, seed, amplitude=400.0)[:, 0] / 1000.0  # (F, 3) m
+    joints = path[:, None, :] + rest[None]
+    markers = np.concatenate([joints + [0.03, 0.0, 0.0], path[:, None, :] + [[1.5, 0, 0], [-1.5, 0.1, 0.6]]],
+                             axis=1)
+    markers[40:90, 2] = np.nan  # a marker hidden for a while
+    return joints, markers
+
+
+@pytest.mark.parametrize("unit, per_unit", [("m", 1.0), ("cm", 0.01), ("mm", 0.001), ("in", 0.0254)])
+def test_guess_unit_scale_from_the_body(unit, per_unit):
+    joints, markers = body_and_markers()
+    in_file_unit = joints / per_unit  # what the skeleton file holds
+    ends = in_file_unit[:, :3]
+    name, scale, ratio = align.guess_unit_scale(in_file_unit, markers, end_paths=ends)
+    assert (name, scale) == (unit, per_unit)
+    assert 0.5 < ratio < 2.0
+    # the time offset between skeleton and capture does not matter
+    assert align.guess_unit_scale(in_file_unit[37:], markers, end_paths=ends[37:])[0] == unit
+
+
+def test_guess_unit_scale_residual_tells_cm_from_inch():
+    # sizes alone are 2.54x apart for cm and inch; a marker set with strays skews the size test,
+    # but only the right scale puts every end joint 3 cm from its marker
+    joints, markers = body_and_markers()
+    strays = np.repeat(markers[:, 8:], 4, axis=1) + np.linspace(0, 0.3, 8)[None, :, None]
+    crowded = np.concatenate([markers, strays], axis=1)
+    assert align.guess_unit_scale(joints / 0.01, crowded, end_paths=joints[:, :3] / 0.01)[0] == "cm"
+    with pytest.raises(ValueError, match="too few"):
+        align.guess_unit_scale(joints[:, :2], markers)
+
+
+def test_hold_radius_is_reach_plus_end_segment():
+    ends = np.zeros((5, 2, 3))
+    neighbours = np.zeros((5, 2, 3))
+    neighbours[:, 0, 0] = [0.2, 0.2, 0.2, np.nan, 0.25]  # end 0: segment 0.2 m (median)
+    neighbours[:, 1] = np.nan  # end 1: never known
+    radius = align.hold_radius(ends, neighbours)
+    assert radius[0] == pytest.approx(align.HAND_REACH_M + 0.2)
+    assert np.isnan(radius[1])
+
+
+def test_hand_holds_with_a_radius_per_end():
+    n = 100
+    hands = np.zeros((n, 1, 3))
+    ends = np.zeros((n, 2, 3))
+    ends[:, 0, 0] = 0.2  # 20 cm from the hand all the time
+    ends[:, 1, 0] = np.linspace(0.1, 3.0, n)  # drifts away: near the hand only at the start
+    holds = align.find_hand_holds(ends, hands, radius=[0.25, 0.25])
+    assert [(h.rope_end, h.hand, h.radius) for h in holds] == [(0, 0, 0.25)]
+    assert align.find_hand_holds(ends, hands, radius=[0.1, np.nan]) == []  # NaN radius: never held
+    assert [h.rope_end for h in align.find_hand_holds(ends, hands, radius=[0.1, 3.5])] == [1]

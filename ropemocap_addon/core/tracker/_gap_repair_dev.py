@@ -13,26 +13,40 @@ k, b = the first one after.
    end) is carried in the local frame of its three nearest observed markers.
    Repeated twice because a neighbour's position at a or b may be invented.
 2. *Candidates* (every sample of a gap with both ends observed), see
-   :mod:`.fillers`: linear, cubic Hermite from the end velocities, pattern fill
-   from the nearest fully seen neighbour on the left, on the right and both
-   blended, the first-pass estimate, and structural versions (moved onto the
-   balls of rest-spacing radius around the rope neighbours) of three of them.
+   :mod:`.fillers`: linear; cubic Hermite from the end velocities; cubic spline
+   through four samples on each side; pattern fill from the nearest fully seen
+   neighbour on the left, on the right, and both blended by arc length; the same
+   in the donors' moving frame (rotation included); the first-pass estimate; and
+   structural versions of the spline, the first pass and the blended pattern
+   fill (moved onto the balls of rest-spacing radius around the rope neighbours).
 3. *Self-validation*: which candidate is best depends on the motion (a slow
-   swing suits the cubic, a rope dragged rigidly suits pattern fill, a fast
-   whip suits neither). The take itself says which: for every trace and gap
-   length bucket that has real gaps, up to ``VALIDATION_GAPS`` artificial gaps of
-   the same length are cut into that trace's observed stretches nearest in time
-   to the real gaps, every candidate fills them, and its mean squared error
-   against the hidden observed samples is its score (only the input capture is
-   used, never any ground truth). Scores are shrunk towards the bucket's score
-   pooled over all traces (few validation gaps are noisy); the candidates are
-   then blended with weights ∝ 1 / score² , so a clearly better filler takes
-   nearly all the weight while near-ties are averaged.
+   swing suits the cubic, a rope dragged rigidly suits pattern fill, a skipping
+   rope suits the moving frame). The take itself says which, using only the
+   input capture, never any ground truth. Gaps are grouped by trace and length
+   bucket (BUCKET_EDGES). For each group, up to VALIDATION_GAPS artificial gaps of
+   the bucket's median length are cut into the trace's observed stretches
+   (VALIDATION_CONTEXT observed frames each side), chosen so that the trace's
+   speed at their ends matches the real gaps' speed distribution (gaps happen
+   at particular moments, e.g. a fast swing past the body). The rope neighbours
+   that are missing with the real gaps (the block's median extent) are hidden
+   too and get first-pass estimates, as real missing neighbours have. Every
+   candidate fills the artificial gaps at VALIDATION_SAMPLES frames spread over
+   each; its mean squared error against the hidden observed samples is its
+   score. A group's score is shrunk towards its bucket's score pooled over all
+   traces (POOL_WEIGHT gaps' worth: few gaps are noisy); the candidates are then
+   blended with weights ∝ score ** -BLEND_POWER, so a clearly better filler
+   takes nearly all the weight and near-ties are averaged. A group with no room
+   for an artificial gap uses the bucket's pooled weights, else the first pass.
+   All traces of a bucket share one grid of artificial-gap frames (one round
+   per bucket), so hidden blocks coincide and every artificial gap's ends and
+   context stay really observed.
 4. *Rest spacing*: a few projection passes shorten every segment touching an
    invented sample to at most its rest length (observed samples never move).
 
-Everything is vectorised over samples; the validation work is bounded by
-VALIDATION_GAPS per (trace, bucket), whatever the take's length.
+Gaps open at the take's start or end and samples with no two-sided gap keep the
+first-pass estimate (then step 4). Everything is vectorised over samples; the
+validation work is bounded by VALIDATION_GAPS × VALIDATION_SAMPLES per (trace,
+bucket) plus a few O(frames × traces) passes per bucket, whatever the take's length.
 """
 
 from __future__ import annotations
@@ -45,12 +59,14 @@ from .state import RopeArrays
 
 #: candidate fillers, in the order of :func:`candidates`' first axis
 CANDIDATES = ("linear", "hermite", "pattern_left", "pattern_right", "pattern_both", "neighbours", "spline",
-              "structural_spline", "structural_neighbours", "structural_pattern")
+              "local_frame", "structural_spline", "structural_neighbours", "structural_pattern")
 FALLBACK = CANDIDATES.index("neighbours")
 #: gap length buckets (missing frames): 1-2, 3-5, 6-11, 12-23, 24-47, 48-95, 96-191, 192+
 BUCKET_EDGES = np.array([3, 6, 12, 24, 48, 96, 192])
 #: artificial gaps per (trace, bucket) for self-validation
-VALIDATION_GAPS = 12
+VALIDATION_GAPS = 8
+#: frames scored per artificial gap (spread over it)
+VALIDATION_SAMPLES = 6
 #: observed samples needed on each side of an artificial gap (the spline uses four)
 VALIDATION_CONTEXT = 4
 #: weight (in validation gaps) of the bucket's pooled score in a trace's score
@@ -86,8 +102,9 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
                 validate: bool = True, seed: int = 0):
     """Replace every invented position of `arrays` (in place); observed samples never change.
 
-    rest_spacing (R-1,) in file units. validate=False keeps the first-pass estimate (step 1 only).
-    seed: the validation gaps' tie-breaking (the result is deterministic for a given seed).
+    rest_spacing (R-1,) in file units. validate=False keeps the first-pass estimate (steps 1 and 4).
+    seed: the validation gaps' placement (the result is deterministic for a given seed).
+    Returns the blend weights of :func:`refine_by_validation` (None without validation), for tests.
     """
     pos, status = arrays.pos, arrays.status
     n_frames, r = status.shape
@@ -99,10 +116,10 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
     rows = max(1, REPAIR_CHUNK // max(1, r))
     for f0 in range(0, n_frames, rows):  # in chunks of frames: bounded memory when much is invented
         _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, min(n_frames, f0 + rows))
-    if validate:
-        refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed)
+    weights = refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed) if validate else None
     del prev, nxt, left, right
     project_rest_spacing(arrays, rest_spacing, projection_passes)
+    return weights
 
 
 def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1):
@@ -118,14 +135,15 @@ def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1)
         pos[kk, jj] = est.astype(np.float32)
 
 
-def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b) -> np.ndarray:
+def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None) -> np.ndarray:
     """(C, M, 3) float64: every filler of CANDIDATES for the two-sided gap samples (kk, jj, a, b);
-    a filler that cannot run on a sample (no donor on that side) gives the first-pass estimate there."""
+    a filler that cannot run on a sample (no donor on that side) gives the first-pass estimate there.
+    seen: optional (M, R) count of observed frames in a..b per trace (see fillers.donors)."""
     arc = np.concatenate(([0.0], np.cumsum(rest_spacing)))
     out = np.empty((len(CANDIDATES), len(kk), 3))
     out[0] = fillers.linear(pos, kk, jj, a, b)
     out[1] = fillers.hermite(pos, obs, kk, jj, a, b)
-    dl, dr = fillers.donors(obs, jj, a, b)
+    dl, dr = fillers.donors(obs, jj, a, b, seen)
     out[2] = fillers.pattern(pos, kk, jj, a, b, dl)
     out[3] = fillers.pattern(pos, kk, jj, a, b, dr)
     out[4] = fillers.blend_two(out[2], out[3], fillers.arc_weights(arc, jj, dl, dr))
@@ -133,12 +151,20 @@ def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b) -> np.ndarray:
     out[6] = fillers.spline(pos, obs, kk, jj, a, b)
     no_spline = ~np.isfinite(out[6, :, 0])
     out[6, no_spline] = out[1, no_spline]  # too few samples around the gap: the Hermite cubic instead
-    bad = ~np.isfinite(out[:7]).all(axis=2)
-    out[:7] = np.where(bad[:, :, None], out[FALLBACK][None], out[:7])
-    out[7] = fillers.structural(out[6], pos, kk, jj, rest_spacing)
-    out[8] = fillers.structural(out[5], pos, kk, jj, rest_spacing)
-    out[9] = fillers.structural(out[4], pos, kk, jj, rest_spacing)
+    out[7] = fillers.local_frame(pos, obs, kk, jj, a, b, dl, dr)
+    bad = ~np.isfinite(out[:8]).all(axis=2)
+    out[:8] = np.where(bad[:, :, None], out[FALLBACK][None], out[:8])
+    out[8] = fillers.structural(out[6], pos, kk, jj, rest_spacing)
+    out[9] = fillers.structural(out[5], pos, kk, jj, rest_spacing)
+    out[10] = fillers.structural(out[4], pos, kk, jj, rest_spacing)
     return out
+
+
+def observed_counts(obs: np.ndarray) -> np.ndarray:
+    """(F+1, R) int32: per trace, how many frames before each frame are observed (a prefix sum)."""
+    cum = np.zeros((obs.shape[0] + 1, obs.shape[1]), np.int32)
+    np.cumsum(obs, axis=0, dtype=np.int32, out=cum[1:])
+    return cum
 
 
 def bucket_of(n_missing: np.ndarray) -> np.ndarray:
@@ -147,60 +173,95 @@ def bucket_of(n_missing: np.ndarray) -> np.ndarray:
 
 
 def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: int = 0):
-    """Steps 2-3 for every two-sided gap sample of pos (in place, invented samples only)."""
+    """Steps 2-3 for every two-sided gap sample of pos (in place, invented samples only).
+
+    Returns the (R·B, C) blend weights of group trace·B + bucket (B = len(BUCKET_EDGES) + 1; rows of
+    groups without gaps are the fallback's), or None when there is no two-sided gap."""
     n_frames, r = obs.shape
     kk, jj = np.nonzero(~obs)
     if len(kk) == 0:
-        return
+        return None
     a, b = prev[kk, jj].astype(np.int64), nxt[kk, jj].astype(np.int64)
     two = (a >= 0) & (b < n_frames)
     kk, jj, a, b = kk[two], jj[two], a[two], b[two]
     if len(kk) == 0:
-        return
+        return None
     n_missing = b - a - 1
     bucket = bucket_of(n_missing)
     n_buckets = len(BUCKET_EDGES) + 1
     group = jj * n_buckets + bucket
     below = jj - left[kk, jj].astype(np.int64) - 1  # missing neighbours at k: the block j is part of
     above = right[kk, jj].astype(np.int64) - jj - 1
-    weights = validation_weights(pos, obs, rest_spacing, group, a, n_missing, below, above, n_buckets, seed)
-    cand = candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b)
-    w = weights[group].T  # (C, M)
-    pos[kk, jj] = np.einsum("cm,cmx->mx", w, cand).astype(np.float32)
+    cum_obs = observed_counts(obs)
+    weights = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing, group, a, n_missing,
+                                 below, above, n_buckets, seed)
+    step = max(1, REPAIR_CHUNK // max(1, r))
+    for c0 in range(0, len(kk), step):  # chunks of samples: bounded memory on long takes
+        c = slice(c0, c0 + step)
+        cand = candidates(pos, obs, left, right, rest_spacing, kk[c], jj[c], a[c], b[c],
+                          cum_obs[b[c] + 1] - cum_obs[a[c]])
+        pos[kk[c], jj[c]] = np.einsum("cm,cmx->mx", weights[group[c]].T, cand).astype(np.float32)
+    return weights
 
 
-def _start_grid(n_frames: int, length: int, near: np.ndarray, rng) -> np.ndarray:
+def _start_grid(n_frames: int, length: int, rng) -> np.ndarray:
     """Candidate first frames s of artificial gaps s..s+length-1, spaced so that their windows (with
-    VALIDATION_CONTEXT samples each side) never overlap, nearest in time to `near` (frames) first."""
+    VALIDATION_CONTEXT samples each side) never overlap; a random phase."""
     c = VALIDATION_CONTEXT
     span = length + 2 * c
     last = n_frames - length - c
     if last < c:
         return np.zeros(0, np.int64)
-    phase = int(rng.integers(0, span))
-    s = np.arange(c + phase, last + 1, span)
-    if len(s) == 0:
-        s = np.arange(c, last + 1, span)
-    near = np.sort(near)
-    i = np.clip(np.searchsorted(near, s), 0, len(near) - 1)
-    dist = np.minimum(np.abs(s - near[i]), np.abs(s - near[np.maximum(i - 1, 0)]))
-    return s[np.argsort(dist, kind="stable")]
+    s = np.arange(c + int(rng.integers(0, span)), last + 1, span)
+    return s if len(s) else np.arange(c, last + 1, span)
 
 
-def _valid_starts(obs_j: np.ndarray, grid: np.ndarray, length: int, count: int) -> np.ndarray:
-    """The first `count` of `grid` where trace j is observed over the gap and VALIDATION_CONTEXT
-    frames on each side."""
+def frame_speeds(track: np.ndarray) -> np.ndarray:
+    """(F, 3) one trace's positions -> (F,) float32 |p(k) - p(k-1)| (file units per frame), 0 at frame 0."""
+    d = np.diff(track, axis=0)
+    return np.concatenate(([0.0], np.sqrt((d * d).sum(axis=1)))).astype(np.float32)
+
+
+def end_speed(speeds: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) a trace's mean speed over the frame just before a and just after b (speeds (F,) from
+    :func:`frame_speeds`): how fast the rope moves around a gap a..b, known for a real gap as for an
+    artificial one."""
+    return 0.5 * (speeds[a] + speeds[np.minimum(b + 1, len(speeds) - 1)])
+
+
+def _valid_starts(cum: np.ndarray, grid: np.ndarray, length: int, count: int, speed_grid: np.ndarray,
+                  speed_real: np.ndarray) -> np.ndarray:
+    """Up to `count` of `grid` where trace j is observed over the gap and VALIDATION_CONTEXT frames on
+    each side (cum (F+1,): j's count of observed frames before each frame), chosen so that their end
+    speeds match the real gaps' (one per quantile of speed_real): gaps tend to happen at particular
+    moments (a fast swing behind the body), and the filler that suits a slow moment need not suit those."""
     c = VALIDATION_CONTEXT
-    cum = np.concatenate(([0], np.cumsum(obs_j, dtype=np.int64)))
     ok = (cum[grid + length + c] - cum[grid - c]) == length + 2 * c
-    return grid[ok][:count]
+    grid, speed = grid[ok], speed_grid[ok]
+    if len(grid) <= count:
+        return grid
+    order = np.argsort(speed, kind="stable")
+    grid, speed = grid[order], speed[order]
+    wanted = np.quantile(speed_real, (np.arange(count) + 0.5) / count)
+    chosen = np.zeros(len(grid), bool)
+    for v in wanted:  # nearest not yet chosen candidate in speed (count is small)
+        i = int(np.searchsorted(speed, v))
+        lo, hi = i - 1, i
+        while lo >= 0 and chosen[lo]:
+            lo -= 1
+        while hi < len(grid) and chosen[hi]:
+            hi += 1
+        pick = lo if hi >= len(grid) or (lo >= 0 and v - speed[lo] <= speed[hi] - v) else hi
+        chosen[pick] = True
+    return np.sort(grid[chosen])
 
 
-def validation_weights(pos, obs, rest_spacing, group, a, n_missing, below, above, n_buckets,
+def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing, below, above, n_buckets,
                        seed: int = 0) -> np.ndarray:
     """(R·n_buckets, C) blend weights per (trace, bucket) group from artificial gaps (step 3).
 
-    Per two-sided gap sample (M,): group = trace·n_buckets + bucket, a its gap's last observed frame,
+    arrays_real = (prev, nxt, left, right, cum_obs) of the real observations (see repair_gaps and
+    observed_counts). Per two-sided gap sample (M,): group = trace·n_buckets + bucket, a its gap's last observed frame,
     n_missing its gap's length, below/above how many rope neighbours are missing with it at that frame.
     An artificial gap hides the same block of neighbours as the real ones (median extent), filled by
     the first pass as the real ones are, so a filler that leans on neighbours is judged fairly.
@@ -215,37 +276,48 @@ def validation_weights(pos, obs, rest_spacing, group, a, n_missing, below, above
     counts = np.zeros(n_groups)
     length_of = np.zeros(n_groups)
     bucket = group % n_buckets
+    cum_obs = arrays_real[4]
+    speeds = {}  # per trace, when first needed: (F,) frame-to-frame speeds
     # one round per bucket: all its traces share the artificial gaps' frames (one length), so the
     # hidden blocks of neighbouring traces coincide and every gap's ends stay really observed
     for bk in np.unique(bucket):
         in_b = bucket == bk
         length = max(1, int(np.median(n_missing[in_b])))
-        grid = _start_grid(n_frames, length, np.unique(a[in_b] + 1), rng)
-        vk, vj, vg, va, hk, hj = [], [], [], [], [], []
+        grid = _start_grid(n_frames, length, rng)
+        # scored at a few frames spread over each artificial gap: the cost stays bounded for long gaps
+        offsets = np.unique(np.round(np.linspace(0, length - 1, min(length, VALIDATION_SAMPLES))).astype(np.int64))
+        vk, vj, vg, va, hk, hj, fk, fj, hs = [], [], [], [], [], [], [], [], []
         for g in np.unique(group[in_b]):
             sel = group == g
             j = int(g // n_buckets)
-            starts = _valid_starts(obs[:, j], grid, length, VALIDATION_GAPS)
+            if j not in speeds:
+                speeds[j] = frame_speeds(pos[:, j])
+            speed_real = end_speed(speeds[j], a[sel], a[sel] + n_missing[sel] + 1)  # per sample: long gaps weigh more
+            speed_grid = end_speed(speeds[j], np.maximum(grid - 1, 0), np.minimum(grid + length, n_frames - 1))
+            starts = _valid_starts(cum_obs[:, j], grid, length, VALIDATION_GAPS, speed_grid, speed_real)
             if len(starts) == 0:
                 continue
-            k = (starts[:, None] + np.arange(length)[None, :]).ravel()
+            k = (starts[:, None] + offsets[None, :]).ravel()
+            k_full = (starts[:, None] + np.arange(length)[None, :]).ravel()
             vk.append(k)
             vj.append(np.full(len(k), j, np.int64))
-            va.append(np.repeat(starts - 1, length))
+            va.append(np.repeat(starts - 1, len(offsets)))
             vg.append(np.full(len(k), g, np.int64))
             lo, hi = max(0, j - int(np.median(below[sel]))), min(r - 1, j + int(np.median(above[sel])))
             for q in range(lo, hi + 1):
                 hk.append(k)
                 hj.append(np.full(len(k), q, np.int64))
+                hs.append(np.repeat(starts, len(offsets)))
+                fk.append(k_full)
+                fj.append(np.full(len(k_full), q, np.int64))
         if not vk:
             continue
-        vk, vj, va, vg, hk, hj = (np.concatenate(x) for x in (vk, vj, va, vg, hk, hj))
-        vb = va + length + 1
-        err = _validation_errors(pos, obs, rest_spacing, vk, vj, va, vb, hk, hj)  # (C, Mv)
+        vk, vj, va, vg, hk, hj, fk, fj, hs = (np.concatenate(x) for x in (vk, vj, va, vg, hk, hj, fk, fj, hs))
+        err = _validation_errors(pos, obs, arrays_real, rest_spacing, length, (vk, vj, va), (hk, hj, hs), (fk, fj))
         for c in range(n_cand):
             sums[c] += np.bincount(vg, weights=err[c], minlength=n_groups)
         counts += np.bincount(vg, minlength=n_groups)
-        length_of[np.unique(vg)] = length
+        length_of[np.unique(vg)] = len(offsets)
     if not counts.any():
         return weights
     # pooled over traces, per bucket
@@ -253,7 +325,7 @@ def validation_weights(pos, obs, rest_spacing, group, a, n_missing, below, above
     bcnt = counts.reshape(r, n_buckets).sum(axis=0)  # (B,)
     pooled = bsum / np.maximum(bcnt, 1)[None]
     gb = np.arange(n_groups) % n_buckets
-    # shrink a trace's MSE towards the pooled one; weights in samples (POOL_WEIGHT gaps' worth)
+    # shrink a trace's MSE towards the pooled one; weights in scored samples (POOL_WEIGHT gaps' worth)
     prior = POOL_WEIGHT * np.maximum(length_of, 1.0)
     have_pool = bcnt[gb] > 0
     score = (sums + prior[None] * pooled[:, gb]) / np.maximum(counts + prior, 1e-12)[None]
@@ -267,19 +339,42 @@ def validation_weights(pos, obs, rest_spacing, group, a, n_missing, below, above
     return weights
 
 
-def _validation_errors(pos, obs, rest_spacing, vk, vj, va, vb, hk, hj):
-    """(C, Mv) squared error of every candidate on artificial gap samples (vk, vj) with ends va, vb;
-    (hk, hj) are all samples hidden (the targets and their hidden neighbours)."""
+def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hidden, hidden_all):
+    """(C, Mv) squared error of every candidate on artificial gaps of `length` frames.
+
+    targets = (vk, vj, va): the scored samples, their trace and the frame before their gap;
+    hidden = (hk, hj, hs): the hidden samples at the scored frames (targets and hidden neighbours, the
+    only ones the fillers read) and the first frame of their gap; hidden_all = (fk, fj): every hidden
+    sample. arrays_real = (prev, nxt, left, right, cum_obs) of the real observations: the artificial
+    versions are derived from them row by row, not recomputed over the whole take.
+    """
+    vk, vj, va = targets
+    hk, hj, hs = hidden
+    prev, nxt, left, right, cum_obs = arrays_real
+    vb = va + length + 1
     obs_v = obs.copy()
-    obs_v[hk, hj] = False
-    left_v, right_v = _nearest_observed_along_rope(obs_v)
-    prev_v, next_v = _prev_next_observed(obs_v)
-    pos_v = pos.copy()  # hidden samples get the first pass's estimates, as real missing ones have
-    ha, hb = prev_v[hk, hj].astype(np.int64), next_v[hk, hj].astype(np.int64)
-    for _ in range(2):
-        pos_v[hk, hj] = fillers.neighbours_motion(pos_v, obs_v, left_v, right_v, rest_spacing, hk, hj, ha, hb)
-    cand = candidates(pos_v, obs_v, left_v, right_v, rest_spacing, vk, vj, va, vb)
-    return ((cand - pos[vk, vj].astype(np.float64)[None]) ** 2).sum(axis=2)
+    obs_v[hidden_all] = False
+    rows = np.unique(hk)
+    truth = pos[vk, vj].astype(np.float64)
+    # pos, left and right are changed in place at the hidden samples / rows and restored after:
+    # copies of whole-take arrays would cost memory on long takes
+    saved_pos, saved_l, saved_r = pos[hk, hj].copy(), left[rows].copy(), right[rows].copy()
+    try:
+        left[rows], right[rows] = _nearest_observed_along_rope(obs_v[rows])
+        # a hidden sample's gap ends: the real ones seen from just outside its artificial gap
+        ha, hb = prev[hs - 1, hj].astype(np.int64), nxt[hs + length, hj].astype(np.int64)
+        for _ in range(2):  # hidden samples get the first pass's estimates, as real missing ones have
+            pos[hk, hj] = fillers.neighbours_motion(pos, obs_v, left, right, rest_spacing, hk, hj, ha, hb)
+        # observed frames in va..vb per trace: the real count less the artificial gap where a trace is hidden
+        windows = np.unique(hs)
+        hid = np.zeros((len(windows), obs.shape[1]), bool)
+        hid[np.searchsorted(windows, hs), hj] = True
+        seen = cum_obs[vb + 1] - cum_obs[va] - length * hid[np.searchsorted(windows, va + 1)]
+        cand = candidates(pos, obs_v, left, right, rest_spacing, vk, vj, va, vb, seen)
+    finally:
+        pos[hk, hj] = saved_pos
+        left[rows], right[rows] = saved_l, saved_r
+    return ((cand - truth[None]) ** 2).sum(axis=2)
 
 
 def project_rest_spacing(arrays: RopeArrays, rest_spacing: np.ndarray, passes: int = 4):

@@ -8,9 +8,11 @@ an earlier estimate), ``obs`` (F, R) bool says which entries are observed.
 Each filler returns (M, 3) float64 positions in file units.
 
 - :func:`linear`: straight line from p_j(a) to p_j(b).
+- :func:`spline`: cubic spline through four samples on each side (what Vicon's and
+  Motive's "spline fill" do); exact on any cubic path.
 - :func:`hermite`: cubic Hermite from p_j(a), p_j(b) and the end velocities
   (second-order one-sided differences of the samples just outside the gap);
-  exact on any cubic path.
+  exact on any quadratic path; needs only two samples on each side.
 - :func:`pattern`: the gap follows a donor trace's motion, its offset to the
   donor blended linearly from a to b (Vicon's "pattern fill"); exact when j
   moves rigidly in translation with the donor. :func:`donors` picks the nearest
@@ -23,6 +25,8 @@ Each filler returns (M, 3) float64 positions in file units.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -78,13 +82,15 @@ def hermite(pos, obs, kk, jj, a, b):
     return ((2 * t3 - 3 * t2 + 1) * pa + (t3 - 2 * t2 + t) * va + (-2 * t3 + 3 * t2) * pb + (t3 - t2) * vb)
 
 
-def donors(obs, jj, a, b):
+def donors(obs, jj, a, b, seen=None):
     """Per sample (M,): (left, right) donor traces, -1 where none: the nearest trace below / above j
     observed at a, at b and at every frame between (so its motion over the gap is measured), else the
-    nearest observed at a and b only."""
+    nearest observed at a and b only. seen: (M, R) int count of observed frames in a..b per trace
+    when the caller has it (else counted here)."""
     n_frames, r = obs.shape
-    cum = np.concatenate((np.zeros((1, r), np.int64), np.cumsum(obs, axis=0)), axis=0)  # (F+1, R)
-    seen = cum[b + 1] - cum[a]  # (M, R) observed frames in a..b
+    if seen is None:
+        cum = np.concatenate((np.zeros((1, r), np.int64), np.cumsum(obs, axis=0)), axis=0)  # (F+1, R)
+        seen = cum[b + 1] - cum[a]  # (M, R) observed frames in a..b
     full = seen == (b - a + 1)[:, None]
     ends = obs[a] & obs[b]
     ar = np.arange(r)[None, :]
@@ -218,15 +224,18 @@ def structural(est, pos, kk, jj, rest_spacing, passes: int = 3):
 SPLINE_CONTEXT = 4
 
 
-def natural_spline_weights(knots: np.ndarray, query: np.ndarray) -> np.ndarray:
-    """(Q, m) W such that W @ y is the natural cubic spline through (knots (m,), y (m,)) at query (Q,)."""
+def spline_weights(knots: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """(Q, m) W such that W @ y is the cubic spline through (knots (m,) increasing, y (m,)) at query (Q,),
+    with not-a-knot ends (as scipy's CubicSpline): it reproduces any cubic exactly. m >= 4."""
     x = np.asarray(knots, dtype=np.float64)
     m = len(x)
     h = np.diff(x)
-    # second derivatives M (m,): M_0 = M_{m-1} = 0, A M_inner = B y
+    # second derivatives M (m,) solve a_mat M = b_mat y; the end rows make the third derivative
+    # continuous across the second and the last-but-one knot (not-a-knot)
     a_mat = np.zeros((m, m))
     b_mat = np.zeros((m, m))
-    a_mat[0, 0] = a_mat[-1, -1] = 1.0
+    a_mat[0, :3] = 1.0 / h[0], -1.0 / h[0] - 1.0 / h[1], 1.0 / h[1]
+    a_mat[-1, -3:] = 1.0 / h[-2], -1.0 / h[-2] - 1.0 / h[-1], 1.0 / h[-1]
     for i in range(1, m - 1):
         a_mat[i, i - 1], a_mat[i, i], a_mat[i, i + 1] = h[i - 1], 2.0 * (h[i - 1] + h[i]), h[i]
         b_mat[i, i - 1], b_mat[i, i], b_mat[i, i + 1] = 6.0 / h[i - 1], -6.0 / h[i - 1] - 6.0 / h[i], 6.0 / h[i]
@@ -244,10 +253,21 @@ def natural_spline_weights(knots: np.ndarray, query: np.ndarray) -> np.ndarray:
     return w
 
 
+@functools.lru_cache(maxsize=256)
+def gap_spline_weights(n: int, context: int) -> np.ndarray:
+    """(n-1, 2·context) read-only spline weights for a gap from a to b = a + n, knots a-context+1..a and
+    b..b+context-1, queried at a+1..b-1 (the same for every gap of that length: computed once)."""
+    offs = np.concatenate((np.arange(-context + 1, 1), np.arange(0, context)))
+    knots = np.where(np.arange(2 * context) >= context, n, 0) + offs
+    w = spline_weights(knots, np.arange(1, n))
+    w.flags.writeable = False
+    return w
+
+
 def spline(pos, obs, kk, jj, a, b, context: int = SPLINE_CONTEXT):
-    """(M, 3) natural cubic spline through `context` consecutive observed samples on each side
-    (a-context+1..a and b..b+context-1); NaN rows where those are not all observed. Exact on a
-    straight-line motion and close to exact on a smooth cubic."""
+    """(M, 3) cubic spline (not-a-knot) through `context` consecutive observed samples on each side
+    (a-context+1..a and b..b+context-1); NaN rows where those are not all observed. Exact on any
+    cubic path."""
     n_frames = obs.shape[0]
     out = np.full((len(kk), 3), np.nan)
     offs = np.concatenate((np.arange(-context + 1, 1), np.arange(0, context)))  # relative to a | b
@@ -261,8 +281,41 @@ def spline(pos, obs, kk, jj, a, b, context: int = SPLINE_CONTEXT):
     length = b - a
     for n in np.unique(length[ok]):
         sel = np.flatnonzero(ok & (length == n))
-        knots = np.where(side_b, n, 0) + offs
-        w = natural_spline_weights(knots, np.arange(1, n))  # (n-1, 2c) for k - a = 1..n-1
+        w = gap_spline_weights(int(n), context)  # (n-1, 2c) for k - a = 1..n-1
         y = pos[fc[sel], jj[sel, None]].astype(np.float64)  # (S, 2c, 3)
         out[sel] = np.einsum("sk,skx->sx", w[kk[sel] - a[sel] - 1], y)
+    return out
+
+
+def local_frame(pos, obs, kk, jj, a, b, left, right):
+    """(M, 3) pattern fill in the moving frame of the donors: j's coordinates in the orthonormal frame
+    of three markers (the left and right donors and the next trace beyond one of them, see
+    :func:`geometry.chain_frames_masked`) are blended linearly from a to b and carried by the frame.
+    Exact when j moves rigidly (rotation included) with its neighbours, e.g. a rope swinging round
+    like a skipping rope. NaN rows where a donor is missing or the three are in a line."""
+    n_frames, r = obs.shape
+    out = np.full((len(kk), 3), np.nan)
+    ok = (left >= 0) & (right >= 0)
+    lc, rc = np.clip(left, 0, r - 1), np.clip(right, 0, r - 1)
+    # the third marker: beyond the left donor if it is seen at both ends, else beyond the right one
+    beyond_l, beyond_r = np.clip(lc - 1, 0, r - 1), np.clip(rc + 1, 0, r - 1)
+    use_l = (lc >= 1) & obs[a, beyond_l] & obs[b, beyond_l]
+    use_r = (rc <= r - 2) & obs[a, beyond_r] & obs[b, beyond_r]
+    ok &= use_l | use_r
+    if not ok.any():
+        return out
+    chain = np.where(use_l[:, None], np.stack([rc, lc, beyond_l], axis=1), np.stack([lc, rc, beyond_r], axis=1))
+    k, j, ea, eb, ch = kk[ok], jj[ok], a[ok], b[ok], chain[ok]
+    m_a, ok_a = chain_frames_masked(pos[ea[:, None], ch].astype(np.float64))
+    m_b, ok_b = chain_frames_masked(pos[eb[:, None], ch].astype(np.float64))
+    now = pos[k[:, None], ch].astype(np.float64)
+    m_k, ok_k = chain_frames_masked(now)
+    rel_a = np.einsum("nij,nj->ni", m_a, pos[ea, j] - pos[ea, ch[:, 1]])
+    rel_b = np.einsum("nij,nj->ni", m_b, pos[eb, j] - pos[eb, ch[:, 1]])
+    w = gap_fraction(k, ea, eb)[:, None]
+    est = now[:, 1] + np.einsum("nij,ni->nj", m_k, (1.0 - w) * rel_a + w * rel_b)
+    good = ok_a & ok_b & ok_k
+    sub = np.full((len(k), 3), np.nan)
+    sub[good] = est[good]
+    out[ok] = sub
     return out
