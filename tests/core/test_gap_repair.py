@@ -104,7 +104,7 @@ def _take(kind, f=900, r=6, seed=0):
     return base + wobble[:, None, :]
 
 
-@pytest.mark.parametrize("kind, best", [("smooth", ("spline", "structural_spline", "hermite")),
+@pytest.mark.parametrize("kind, best", [("smooth", ("spline", "structural_spline", "hermite", "pattern_spline")),
                                         ("rigid", ("pattern_left", "pattern_right", "pattern_both", "local_frame",
                                                    "neighbours", "structural_neighbours", "structural_pattern"))])
 def test_self_validation_picks_the_filler_that_suits_the_motion(kind, best):
@@ -191,3 +191,20 @@ def test_tiny_takes_and_ropes_are_repaired_without_touching_observed(n_traces, n
     gr.repair_gaps(arr, np.full(n_traces - 1, 5.0))
     assert np.isfinite(arr.pos).all()
     np.testing.assert_array_equal(arr.pos[~missing], before[~missing])
+
+
+def test_pattern_spline_exact_when_the_offset_to_the_neighbours_is_cubic():
+    rng = np.random.default_rng(2)
+    f, r = 70, 3
+    t = np.arange(f, dtype=np.float64)[:, None]
+    wobble = np.cumsum(rng.normal(size=(f, 3)) * 15.0, axis=0)  # rough: neither spline nor Hermite follow it
+    pos = np.repeat(wobble[:, None, :], r, axis=1) + np.array([[0.0, 0, 0], [100, 0, 0], [200, 0, 0]])[None]
+    pos[:, 1] += 0.001 * (t - 30) ** 3 + 0.05 * t  # j = 1 drifts from its neighbours along a cubic
+    obs = np.ones((f, r), bool)
+    kk, jj, a, b = _gap_samples(f, 1, 25, 50)
+    obs[kk, 1] = False
+    dl, dr = fillers.donors(obs, jj, a, b)
+    w = fillers.arc_weights(np.array([0.0, 100.0, 200.0]), jj, dl, dr)
+    est = fillers.spline(pos, obs, kk, jj, a, b, donor_l=dl, donor_r=dr, w_right=w)
+    np.testing.assert_allclose(est, pos[kk, 1], atol=1e-6)
+    assert np.abs(fillers.pattern(pos, kk, jj, a, b, dl) - pos[kk, 1]).max() > 1.0  # a linear offset is not

@@ -13,6 +13,8 @@ Each filler returns (M, 3) float64 positions in file units.
 - :func:`hermite`: cubic Hermite from p_j(a), p_j(b) and the end velocities
   (second-order one-sided differences of the samples just outside the gap);
   exact on any quadratic path; needs only two samples on each side.
+- :func:`spline` with donors: the same spline through j's offset to its
+  neighbours' blended motion (pattern fill with a cubic offset).
 - :func:`pattern`: the gap follows a donor trace's motion, its offset to the
   donor blended linearly from a to b (Vicon's "pattern fill"); exact when j
   moves rigidly in translation with the donor. :func:`donors` picks the nearest
@@ -264,10 +266,14 @@ def gap_spline_weights(n: int, context: int) -> np.ndarray:
     return w
 
 
-def spline(pos, obs, kk, jj, a, b, context: int = SPLINE_CONTEXT):
+def spline(pos, obs, kk, jj, a, b, context: int = SPLINE_CONTEXT, donor_l=None, donor_r=None, w_right=None):
     """(M, 3) cubic spline (not-a-knot) through `context` consecutive observed samples on each side
     (a-context+1..a and b..b+context-1); NaN rows where those are not all observed. Exact on any
-    cubic path."""
+    cubic path.
+
+    With donors (M,) (-1 none) and w_right (M,) (see :func:`arc_weights`): the spline runs through j's
+    offset to the donors' blended motion instead, which is added back (pattern fill whose offset follows
+    a cubic: exact when j's motion minus its neighbours' is cubic); NaN rows without any donor."""
     n_frames = obs.shape[0]
     out = np.full((len(kk), 3), np.nan)
     offs = np.concatenate((np.arange(-context + 1, 1), np.arange(0, context)))  # relative to a | b
@@ -276,14 +282,27 @@ def spline(pos, obs, kk, jj, a, b, context: int = SPLINE_CONTEXT):
     inside = (frames >= 0) & (frames < n_frames)
     fc = np.clip(frames, 0, n_frames - 1)
     ok = inside.all(axis=1) & obs[fc, jj[:, None]].all(axis=1)
+    if donor_l is not None:
+        ok &= (donor_l >= 0) | (donor_r >= 0)
     if not ok.any():
         return out
+
+    def motion(frames_, rows):  # (S, n, 3) donor motion at frames_ (S, n) of samples rows, or 0
+        if donor_l is None:
+            return 0.0
+        dl, dr, w = donor_l[rows], donor_r[rows], w_right[rows]
+        w = np.where(dl < 0, 1.0, np.where(dr < 0, 0.0, w))[:, None, None]
+        ml = pos[frames_, np.maximum(dl, 0)[:, None]].astype(np.float64)
+        mr = pos[frames_, np.maximum(dr, 0)[:, None]].astype(np.float64)
+        return (1.0 - w) * ml + w * mr
+
     length = b - a
     for n in np.unique(length[ok]):
         sel = np.flatnonzero(ok & (length == n))
         w = gap_spline_weights(int(n), context)  # (n-1, 2c) for k - a = 1..n-1
-        y = pos[fc[sel], jj[sel, None]].astype(np.float64)  # (S, 2c, 3)
-        out[sel] = np.einsum("sk,skx->sx", w[kk[sel] - a[sel] - 1], y)
+        y = pos[fc[sel], jj[sel, None]].astype(np.float64) - motion(fc[sel], sel)  # (S, 2c, 3)
+        here = np.einsum("sk,skx->sx", w[kk[sel] - a[sel] - 1], y)
+        out[sel] = here + (motion(kk[sel, None], sel)[:, 0] if donor_l is not None else 0.0)
     return out
 
 

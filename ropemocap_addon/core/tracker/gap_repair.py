@@ -16,7 +16,8 @@ k, b = the first one after.
    :mod:`.fillers`: linear; cubic Hermite from the end velocities; cubic spline
    through four samples on each side; pattern fill from the nearest fully seen
    neighbour on the left, on the right, and both blended by arc length; the same
-   in the donors' moving frame (rotation included); the first-pass estimate; and
+   in the donors' moving frame (rotation included); the blended pattern fill with
+   a cubic-spline offset instead of a linear one; the first-pass estimate; and
    structural versions of the spline, the first pass and the blended pattern
    fill (moved onto the balls of rest-spacing radius around the rope neighbours).
 3. *Self-validation*: which candidate is best depends on the motion (a slow
@@ -59,7 +60,7 @@ from .state import RopeArrays
 
 #: candidate fillers, in the order of :func:`candidates`' first axis
 CANDIDATES = ("linear", "hermite", "pattern_left", "pattern_right", "pattern_both", "neighbours", "spline",
-              "local_frame", "structural_spline", "structural_neighbours", "structural_pattern")
+              "local_frame", "pattern_spline", "structural_spline", "structural_neighbours", "structural_pattern")
 FALLBACK = CANDIDATES.index("neighbours")
 #: gap length buckets (missing frames): 1-2, 3-5, 6-11, 12-23, 24-47, 48-95, 96-191, 192+
 BUCKET_EDGES = np.array([3, 6, 12, 24, 48, 96, 192])
@@ -146,17 +147,21 @@ def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None) -> 
     dl, dr = fillers.donors(obs, jj, a, b, seen)
     out[2] = fillers.pattern(pos, kk, jj, a, b, dl)
     out[3] = fillers.pattern(pos, kk, jj, a, b, dr)
-    out[4] = fillers.blend_two(out[2], out[3], fillers.arc_weights(arc, jj, dl, dr))
+    w_right = fillers.arc_weights(arc, jj, dl, dr)
+    out[4] = fillers.blend_two(out[2], out[3], w_right)
     out[5] = fillers.neighbours_motion(pos, obs, left, right, rest_spacing, kk, jj, a, b)
     out[6] = fillers.spline(pos, obs, kk, jj, a, b)
     no_spline = ~np.isfinite(out[6, :, 0])
     out[6, no_spline] = out[1, no_spline]  # too few samples around the gap: the Hermite cubic instead
     out[7] = fillers.local_frame(pos, obs, kk, jj, a, b, dl, dr)
-    bad = ~np.isfinite(out[:8]).all(axis=2)
-    out[:8] = np.where(bad[:, :, None], out[FALLBACK][None], out[:8])
-    out[8] = fillers.structural(out[6], pos, kk, jj, rest_spacing)
-    out[9] = fillers.structural(out[5], pos, kk, jj, rest_spacing)
-    out[10] = fillers.structural(out[4], pos, kk, jj, rest_spacing)
+    out[8] = fillers.spline(pos, obs, kk, jj, a, b, donor_l=dl, donor_r=dr, w_right=w_right)
+    no_spline = ~np.isfinite(out[8, :, 0])
+    out[8, no_spline] = out[4, no_spline]  # too few samples: the plain blended pattern fill
+    bad = ~np.isfinite(out[:9]).all(axis=2)
+    out[:9] = np.where(bad[:, :, None], out[FALLBACK][None], out[:9])
+    out[9] = fillers.structural(out[6], pos, kk, jj, rest_spacing)
+    out[10] = fillers.structural(out[5], pos, kk, jj, rest_spacing)
+    out[11] = fillers.structural(out[4], pos, kk, jj, rest_spacing)
     return out
 
 
