@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 
 from .errors import CommandError
@@ -24,7 +25,8 @@ COMMANDS = {
     "synth": ("ropemocap_addon.core.commands.synth", "generate a synthetic session with ground truth", False),
     "bench": ("ropemocap_addon.core.commands.bench", "run a benchmark and print what it measured", False),
     "export": ("ropemocap_addon.core.commands.export", "export tracked traces for a skeleton solver", False),
-    "package": ("ropemocap_addon.core.commands.package", "build dist/ropemocap-<version>.zip with Blender's builder", False),
+    "package": ("ropemocap_addon.core.commands.package", "build dist/ropemocap-<version>.zip (Blender's builder)",
+                False),
     "build": ("ropemocap_addon.blender.batch", "make a whole .blend scene from a session (needs Blender)", True),
 }
 
@@ -50,11 +52,8 @@ def make_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def _bpy_available() -> bool:
-    try:
-        import bpy  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    # find_spec, not import: the core never imports bpy, it only asks whether it is there
+    return importlib.util.find_spec("bpy") is not None
 
 
 def main(argv=None) -> int:
