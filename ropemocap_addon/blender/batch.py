@@ -335,7 +335,7 @@ def child_command(argv: list[str]) -> list[str]:
     return [bpy.app.binary_path, "--background", "--factory-startup", "--python-expr", code, "--", *argv]
 
 
-def _run_child(take: Path, argv: list[str], out_dir: Path, timeout) -> TakeSummary:
+def _run_child(take: Path, command: list[str], out_dir: Path, timeout) -> TakeSummary:
     started = time.perf_counter()
     summary_path = out_dir / f"{take.stem}.summary.json"
     summary_path.unlink(missing_ok=True)
@@ -343,7 +343,7 @@ def _run_child(take: Path, argv: list[str], out_dir: Path, timeout) -> TakeSumma
     env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_DIR.parent)] + [p for p in [env.get("PYTHONPATH")] if p])
     log_path = out_dir / f"{take.stem}.log"
     try:
-        proc = subprocess.run(child_command(argv), capture_output=True, text=True, env=env, timeout=timeout)
+        proc = subprocess.run(command, capture_output=True, text=True, env=env, timeout=timeout)
         log_path.write_text(proc.stdout + proc.stderr, encoding="utf-8")
         code, stderr = proc.returncode, proc.stderr
     except subprocess.TimeoutExpired as exc:
@@ -386,8 +386,10 @@ def build_folder(args) -> list[TakeSummary]:
     out_dir.mkdir(parents=True, exist_ok=True)
     print(f"building {len(takes)} takes from {folder}, {args.jobs} at a time", flush=True)
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(_run_child, take.resolve(), _child_argv(args, take.resolve(), out_dir), out_dir,
-                               args.timeout) for take in takes]
+        # child_command imports bpy: it must run here, in the main thread (bpy imported first from a
+        # worker thread crashes the interpreter at exit).
+        futures = [pool.submit(_run_child, take.resolve(), child_command(_child_argv(args, take.resolve(), out_dir)),
+                               out_dir, args.timeout) for take in takes]
         summaries = []
         for future in futures:
             summary = future.result()
