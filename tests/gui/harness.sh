@@ -10,7 +10,8 @@
 #   ROPEMOCAP_GUI_ROOT   where the root lives (default ~/.cache/ropemocap/trixie-root)
 #   ROPEMOCAP_GUI_OUT    artifacts folder (default tests/gui/out; must be inside the repo)
 #   ROPEMOCAP_MIRROR     Debian mirror (default http://deb.debian.org/debian)
-#   ROPEMOCAP_GUI_SCENARIO  addon (default: the animator's path) or empties (the harness alone)
+#   ROPEMOCAP_GUI_SCENARIO  addon (default: the animator's path), empties (the harness alone) or
+#                           binary-build (tools/blender_build.py run by this Blender binary, no window)
 #   ROPEMOCAP_GUI_DOCS=1    after a passing add-on run, copy its best screenshots to docs/gui_*.png
 #   ROPEMOCAP_GUI_SESSION   capture file inside the repo to import, with its .truth.npz/.truth.json
 #                           (default: sample_sessions/jump_rope.csv, else one made by make_session.py)
@@ -242,6 +243,21 @@ if [ -n "$SESSION" ]; then
     "$REPO"/*) driver_args+=(--session "$(inner "$SESSION")") ;;
     *) echo "gui-harness: ROPEMOCAP_GUI_SESSION must be inside the repo ($REPO)" >&2; exit 2 ;;
   esac
+fi
+# Scenario "binary-build": no window; the README's `blender --background --python
+# tools/blender_build.py -- ...` with this real Blender binary on the jump-rope sample.
+if [ "${ROPEMOCAP_GUI_SCENARIO:-addon}" = binary-build ]; then
+  rm -f "$OUT/jump_rope.blend" "$OUT/build.log"
+  set +e
+  chroot "$ROOT" /usr/bin/env -i HOME=/root PATH=/usr/local/bin:/usr/bin:/bin LC_ALL=C.UTF-8 \
+    /usr/bin/blender --background --factory-startup --python "$INNER_REPO/tools/blender_build.py" -- \
+    "$INNER_REPO/sample_sessions/jump_rope.csv" --init-frame 60 --select-auto \
+    --skeleton "$INNER_REPO/sample_sessions/jump_rope.bvh" \
+    --out "$(inner "$OUT")/jump_rope.blend" > "$OUT/build.log" 2>&1 9>&- &
+  wait $!
+  rc=$?
+  set -e
+  exit $rc
 fi
 set +e
 # In the background + wait: bash runs a trap only once its foreground child has exited, but

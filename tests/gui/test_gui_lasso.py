@@ -82,3 +82,22 @@ def test_animator_path_through_the_addon():
     assert "real lasso selects exactly the rope's fragments at the idle frame" in names
     assert "rope curve moves between frames" in names
     assert "rope curve runs along the rope at the idle frame" in names
+
+
+def test_blender_binary_builds_a_take_headless():
+    """The README's `blender --background --python tools/blender_build.py -- SESSION ...` with a real
+    Blender binary (4.3.2, the root's): import, auto-detected rope, track, skeleton aligned, .blend saved."""
+    scenario = "binary-build"
+    env = dict(os.environ, ROPEMOCAP_GUI_SCENARIO=scenario, ROPEMOCAP_GUI_OUT=str(OUT / scenario))
+    proc = subprocess.run(["bash", str(HERE / "harness.sh"), "run"], env=env, capture_output=True, text=True,
+                          timeout=1800)
+    if proc.returncode == SKIP_EXIT:
+        pytest.skip((OUT / scenario / "skip_reason.txt").read_text().strip())
+    log_path = OUT / scenario / "build.log"
+    log = log_path.read_text() if log_path.exists() else proc.stdout + proc.stderr
+    assert proc.returncode == 0, log
+    assert (OUT / scenario / "jump_rope.blend").stat().st_size > 100_000
+    summary = [line for line in log.splitlines() if "rope traces" in line]
+    assert summary and "14 rope traces" in summary[-1], log
+    assert "offset 0 capture frames (found)" in log, log
+    assert "Traceback" not in log, log
