@@ -279,3 +279,93 @@ def test_rope_end_switches_back_from_a_hand_that_reappeared_first():
     np.testing.assert_array_equal(col[r.rope_point_index[100:, 9]], 9)
     hand_col = dense.shape[1] - 1
     assert not np.any(r.point_trace[col == hand_col] >= 0)  # no hand sample left on the rope
+
+
+# --- re-acquisition of several adjacent traces at once (the one-to-one matching) ---------------------
+
+
+def test_reappearing_neighbours_each_get_their_own_point():
+    """Cost pattern of a real re-acquisition (whip, markers 0-2 held back, 3-5 occluded: rows traces 3, 4, 5,
+    columns the points of markers 3, 4, 5; cost = distance/radius + spacing error, inf = gated out).
+    Trace 4's prediction is nearer marker 3's point than its own: cheapest-pair-first hands marker 3 to
+    trace 4 and leaves trace 3 (and marker 4) without -- the wrongly labelled sample at the gap's edge."""
+    from ropemocap_addon.core.tracker.assign import best_assign, greedy_assign
+
+    inf = np.inf
+    cost = np.array([[0.35, inf, inf],
+                     [0.21, 0.47, inf],
+                     [inf, inf, 0.52]])
+    np.testing.assert_array_equal(greedy_assign(cost), [-1, 0, 2])  # the failure being fixed
+    np.testing.assert_array_equal(best_assign(cost), [0, 1, 2])
+    # two traces, one point each can take: still the cheaper one; nothing allowed -> none
+    np.testing.assert_array_equal(best_assign(np.array([[0.3, inf], [0.2, inf]])), [-1, 0])
+    np.testing.assert_array_equal(best_assign(np.full((2, 3), inf)), [-1, -1])
+
+
+def test_best_assign_serves_the_most_traces():
+    """Against brute force over every one-to-one assignment of small random gated cost matrices: as many
+    rows served as possible; the greedy answer when that serves as many, else the cheapest of those."""
+    import itertools
+
+    from ropemocap_addon.core.tracker.assign import best_assign, greedy_assign
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        a, c = int(rng.integers(1, 5)), int(rng.integers(1, 5))
+        cost = rng.random((a, c)) * 3.0
+        cost[rng.random((a, c)) < 0.5] = np.inf
+        got = best_assign(cost)
+        used = got[got >= 0]
+        assert len(np.unique(used)) == len(used)
+        assert all(np.isfinite(cost[i, got[i]]) for i in range(a) if got[i] >= 0)
+        best = None
+        for choice in itertools.product(*[[-1] + np.flatnonzero(np.isfinite(cost[i])).tolist() for i in range(a)]):
+            cols = [x for x in choice if x >= 0]
+            if len(cols) != len(set(cols)):
+                continue
+            key = (-len(cols), sum(cost[i, x] for i, x in enumerate(choice) if x >= 0))
+            best = key if best is None or key[0] < best[0] or (key[0] == best[0] and key[1] < best[1]) else best
+        assert -best[0] == len(used)
+        greedy = greedy_assign(cost)
+        if np.count_nonzero(greedy >= 0) == len(used):
+            np.testing.assert_array_equal(got, greedy)
+        else:
+            assert sum(cost[i, got[i]] for i in range(a) if got[i] >= 0) == pytest.approx(best[1])
+
+
+def _bare_pass(points, n_traces=10):
+    """A DefaultPass with only what its assignment step reads: points (N, 3) m, 0.1 m rest spacing."""
+    from types import SimpleNamespace
+
+    from ropemocap_addon.core.tracker.default import DefaultPass
+
+    pas = DefaultPass.__new__(DefaultPass)
+    pas.points = np.asarray(points, dtype=np.float32)
+    pas.arc = np.arange(n_traces) * SPACING
+    pas.res = SimpleNamespace(stretch=0.1)
+    pas.tol = 0.01
+    return pas
+
+
+def test_a_trace_does_not_take_its_free_neighbours_marker():
+    """Traces 4 and 5 free; the one point back sits on trace 5's prediction (5 mm) and 0.1 m from trace
+    4's; trace 5's gates refuse it (say its radius is still small), trace 4's pass it. Taking it would
+    put marker 5 on trace 4 -- then marker 4 on trace 3 ... an identity shift along the rope."""
+    pas = _bare_pass([[0.105, 0.0, 0.0]])
+    pred = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    got = pas._assign(np.array([4, 5]), np.array([3, 6]), np.array([0]), np.array([[0.3], [np.inf]]), pred)
+    np.testing.assert_array_equal(got, [-1, -1])
+    # the same point nearer trace 4's own prediction: taken
+    pas = _bare_pass([[0.02, 0.0, 0.0]])
+    got = pas._assign(np.array([4, 5]), np.array([3, 6]), np.array([0]), np.array([[0.3], [np.inf]]), pred)
+    np.testing.assert_array_equal(got, [0, -1])
+
+
+def test_two_traces_claiming_together_keep_the_spacing_between_them():
+    """Traces 4 and 5 free with no riding trace between them; the cheapest points are 0.3 m apart (rope
+    between them 0.1 m): the dearer claim is dropped, the nearer point taken instead."""
+    pas = _bare_pass([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    pred = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]])
+    cost = np.array([[0.1, np.inf, np.inf], [np.inf, 0.4, 0.6]])
+    got = pas._assign(np.array([4, 5]), np.array([3, 6]), np.arange(3), cost, pred)
+    np.testing.assert_array_equal(got, [0, 2])

@@ -28,8 +28,14 @@ How a pass works (forward; the backward pass is the same with time reversed):
   another point (two points of one frame are two markers), (d) not banned.
   The first frame of a block with a passing candidate is an event, done by
   :meth:`DefaultPass._frame`: free traces and candidates are matched
-  one-to-one, greedily by cost = distance/radius + relative spacing error
-  (stretch fully, compression and folding a little).
+  one-to-one by cost = distance/radius + relative spacing error (stretch
+  fully, compression and folding a little): cheapest pair first, unless that
+  leaves traces without a point a one-to-one assignment could have served
+  (then the most traces served at least cost); two traces claiming in one
+  frame with no riding trace between them must keep the rope's reach to each
+  other, and a trace may not take a point twice as near a free neighbour's
+  prediction (j ± 1, left without a point) as its own, which would shift the
+  identities along the rope (:meth:`DefaultPass._assign`).
 * Rope ends next to hand markers: when the end trace took a hand marker during
   an occlusion (or when the hand's and the end's fragments begin together), the
   true end comes back beside it; of the two, the one that keeps the rest spacing
@@ -60,7 +66,7 @@ from __future__ import annotations
 import numpy as np
 
 from .api import INVENTED, OBSERVED
-from .assign import greedy_assign
+from .assign import best_assign
 from .errors import Cancelled
 from .geometry import chain_frame, chain_frames_masked
 from .state import RopeArrays
@@ -80,6 +86,9 @@ END_SWAP_SECONDS = 0.1
 FRESH_SPACING_FLOOR = 0.2
 #: ... by fragments that began within this long of the claim (the hand and the end reappear together)
 FRESH_SECONDS = 0.25
+#: a trace does not take a point this many times nearer a free neighbour's prediction than its own
+#: (at 1 it also refused right claims where both predictions were poor: whip labelling fell to 99.92 %)
+STEAL_RATIO = 2.0
 
 
 class DefaultPass:
@@ -543,7 +552,7 @@ class DefaultPass:
                     ok, cost = self._gate(free, geom, cidx, np.zeros(len(cidx), dtype=np.int64))
             got = np.full(len(free), -1, dtype=np.int64)
             if len(cidx):
-                got = greedy_assign(np.where(ok, cost, np.inf))
+                got = self._assign(free, riding, cidx, np.where(ok, cost, np.inf), geom["pred"][0])
             took = got >= 0
             if took.any():
                 fj = free[took]
@@ -558,6 +567,60 @@ class DefaultPass:
                 inv = self._pull_back(geom["pred"], geom, slice(0, 1))[0]
                 a.invent(k, free[~took], inv[~took])
         self.cur[(self.cur >= 0) & (self.end == k)] = -1
+
+    def _assign(self, free: np.ndarray, riding: np.ndarray, cidx: np.ndarray, cost: np.ndarray,
+                pred: np.ndarray) -> np.ndarray:
+        """(Fr,) candidate column per free trace (-1 none) from the gated (Fr, P) cost (+inf = not allowed).
+
+        The most traces possible get a point, at least total cost (:func:`.assign.best_assign`), and the
+        new claims keep the rope's structure among themselves: two traces claiming points in one frame with
+        no riding trace between them (the gates checked each only against riding ones) may not be further
+        apart than the rope between them. Of a pair that is, the dearer claim is forbidden and the
+        assignment solved again. And a trace may not take a point at less than half the distance from the
+        prediction `pred` (Fr, 3) of a free neighbour (j ± 1) that gets no point here than from its own
+        prediction: that is the neighbour's marker come back (its gates may still refuse it, e.g. its
+        radius is small), and taking it would shift the identities along the rope.
+        """
+        cost = cost.copy()
+        stretch, tol = self.res.stretch, self.tol
+        for _ in range(2 * len(free)):
+            got = best_assign(cost)
+            rows = np.flatnonzero(got >= 0)  # in rope order (free is sorted)
+            if len(rows) == 0:
+                return got
+            if len(rows) < len(free):
+                p = np.take(self.points, cidx[got[rows]], axis=0).astype(np.float64)  # (n, 3)
+                d_own = np.sum((p - pred[rows]) ** 2, axis=1)
+                stolen = -1
+                for side in (-1, 1):
+                    nb = rows + side  # the free neighbour's row, when it is trace j ± 1 and gets nothing
+                    valid = (nb >= 0) & (nb < len(free))
+                    nbc = np.clip(nb, 0, len(free) - 1)
+                    valid &= (free[nbc] == free[rows] + side) & (got[nbc] < 0)
+                    d_nb = np.sum((p - pred[nbc]) ** 2, axis=1)
+                    hit = np.flatnonzero(valid & (STEAL_RATIO ** 2 * d_nb < d_own))  # squared distances
+                    if len(hit):
+                        stolen = int(rows[hit[0]])
+                        break
+                if stolen >= 0:
+                    cost[stolen, got[stolen]] = np.inf
+                    continue
+            if len(rows) < 2:
+                return got
+            js = free[rows]
+            p = np.take(self.points, cidx[got[rows]], axis=0).astype(np.float64)
+            # consecutive new claims with no riding trace between them
+            between = np.searchsorted(riding, js[1:]) - np.searchsorted(riding, js[:-1])
+            d2 = np.einsum("ij,ij->i", p[1:] - p[:-1], p[1:] - p[:-1])
+            lim = (self.arc[js[1:]] - self.arc[js[:-1]]) * (1.0 + stretch) + tol
+            bad = np.flatnonzero((between == 0) & (d2 > lim * lim))
+            if len(bad) == 0:
+                return got
+            i = int(bad[0])
+            ra, rb = int(rows[i]), int(rows[i + 1])
+            r = ra if cost[ra, got[ra]] > cost[rb, got[rb]] else rb
+            cost[r, got[r]] = np.inf
+        return best_assign(cost)
 
     def _predict_rows(self, frames: np.ndarray, free: np.ndarray, riding: np.ndarray, riding_pts: np.ndarray,
                       lk: np.ndarray | None = None):
