@@ -393,17 +393,22 @@ def project_rest_spacing(arrays: RopeArrays, rest_spacing: np.ndarray, passes: i
         rows = all_rows[c0:c0 + step]
         p = pos[rows].astype(np.float64)  # (M, R, 3)
         m = inv[rows].astype(np.float64)  # inverse mass: 1 invented, 0 observed
+        # Per segment, only the frames where it touches an invented sample can change: most
+        # frames have one or two invented traces, so this skips most of the work.
+        touching = [np.flatnonzero(m[:, j] + m[:, j + 1] > 0) for j in range(len(rest_spacing))]
         for _ in range(passes):
-            for j in range(len(rest_spacing)):
-                wa, wb = m[:, j], m[:, j + 1]
+            for j, tr in enumerate(touching):
+                if len(tr) == 0:
+                    continue
+                wa, wb = m[tr, j], m[tr, j + 1]
                 wsum = wa + wb
-                d = p[:, j + 1] - p[:, j]
+                d = p[tr, j + 1] - p[tr, j]
                 n = np.sqrt((d * d).sum(axis=1))
-                over = (wsum > 0) & (n > rest_spacing[j])
+                over = n > rest_spacing[j]
                 if not over.any():
                     continue
-                safe_n, safe_w = np.where(n > 0, n, 1.0), np.where(wsum > 0, wsum, 1.0)
-                corr = np.where(over, (n - rest_spacing[j]) / safe_n / safe_w, 0.0)
-                p[:, j] += (wa * corr)[:, None] * d
-                p[:, j + 1] -= (wb * corr)[:, None] * d
+                safe_n = np.where(n > 0, n, 1.0)
+                corr = np.where(over, (n - rest_spacing[j]) / safe_n / wsum, 0.0)
+                p[tr, j] += (wa * corr)[:, None] * d
+                p[tr, j + 1] -= (wb * corr)[:, None] * d
         pos[rows] = np.where(inv[rows][:, :, None], p, pos[rows]).astype(np.float32)
