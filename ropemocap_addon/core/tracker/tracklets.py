@@ -121,7 +121,8 @@ def order_by_fragment(frame: np.ndarray, fid: np.ndarray) -> np.ndarray:
     count = np.zeros(n_frag, dtype=np.int64)
     for a in range(0, n, CHUNK):  # chunked: no N-sized copies
         m = named[a:a + CHUNK]
-        f_id, f_fr = fid[a:a + CHUNK][m], frame[a:a + CHUNK][m]
+        # intp indices and int64 values: ufunc.at takes its fast path only when nothing is cast
+        f_id, f_fr = fid[a:a + CHUNK][m].astype(np.intp), frame[a:a + CHUNK][m].astype(np.int64)
         np.minimum.at(first, f_id, f_fr)
         np.maximum.at(last, f_id, f_fr)
         count += np.bincount(f_id, minlength=n_frag)
