@@ -33,6 +33,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from ..core.commands import track
 from ..core.errors import CommandError
 
 TAKE_EXTENSIONS = (".csv", ".c3d", ".tsv")
@@ -42,14 +43,6 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
 
 # --- arguments ---------------------------------------------------------------------------
-
-
-def _track_command():
-    try:
-        from ..core.commands import track
-    except ImportError:
-        return None
-    return track if hasattr(track, "add_selection_arguments") and hasattr(track, "selection_from_args") else None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,51 +74,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=1, metavar="N", help="folder: takes built at once (default 1)")
     parser.add_argument("--timeout", type=float, metavar="S", help="folder: give up on a take after S seconds")
     parser.add_argument("--summary-json", metavar="FILE", help=argparse.SUPPRESS)  # a batch child's report
-    track = _track_command()
-    if track is not None:
-        track.add_selection_arguments(parser)
-        for action in parser._actions:  # build: the init frame may be left out (then: the take's first frame)
-            if action.dest == "init_frame":
-                action.required = False
-                action.help = (action.help or "") + " (default: the take's first frame)"
-        # the tracker's settings, as `track` names them (track.params_from_args reads them)
-        group = parser.add_argument_group("tracker")
-        group.add_argument("--method", choices=("default", "thesis"), default="default",
-                           help="default (both directions, gap repair) or the thesis's method as published")
-        group.add_argument("--online", action="store_true", help="causal tracking: forward from the init frame only")
-        group.add_argument("--gamma", type=float, metavar="METRES",
-                           help="search radius around a predicted marker position, metres (default from the fps)")
-        group.add_argument("--max-temp-markers", type=int, metavar="K",
-                           help="init: drop a marker missing in more than K frames of the init window")
-    else:  # until the track command lands: the same three ways to name the rope
-        group = parser.add_argument_group("rope selection")
-        group.add_argument("--select-auto", action="store_true", help="find the rope automatically")
-        group.add_argument("--select-ids", nargs="+", metavar="NAME", help="fragment names of rope markers")
-        group.add_argument("--init-frame", type=int, metavar="FRAME", help="frame number to start tracking at")
+    track.add_selection_arguments(parser)
+    for action in parser._actions:  # build: the init frame may be left out (then: the take's first frame)
+        if action.dest == "init_frame":
+            action.required = False
+            action.help = (action.help or "") + " (default: the take's first frame)"
+    track.add_tracker_arguments(parser.add_argument_group("tracker"))
 
 
 def selection_from_args(args, session):
-    """(RopeSelection, init frame number) from the selection arguments."""
-    track = _track_command()
-    if track is not None:
-        if getattr(args, "init_frame", None) is None:
-            args = argparse.Namespace(**{**vars(args), "init_frame": int(session.frame_numbers[0])})
-        return track.selection_from_args(args, session)
-    from ..core.tracker.api import RopeSelection
+    """(RopeSelection, init frame number) from the selection arguments, as `track` reads them."""
+    if getattr(args, "init_frame", None) is None:
+        args = argparse.Namespace(**{**vars(args), "init_frame": int(session.frame_numbers[0])})
+    return track.selection_from_args(args, session)
 
-    init = args.init_frame if args.init_frame is not None else int(session.frame_numbers[0])
-    if args.select_ids:
-        return RopeSelection(kind="ids", names=list(args.select_ids)), init
-    return RopeSelection(kind="auto"), init
-
-
-def params_from_args(args):
-    track = _track_command()
-    if track is not None and hasattr(track, "params_from_args"):
-        return track.params_from_args(args)
-    from ..core.tracker.api import TrackParams
-
-    return TrackParams()
 
 
 # --- one take ------------------------------------------------------------------------------
@@ -205,7 +167,7 @@ def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
     session, options = session_store.load(take)
     try:
         selection, init_frame = selection_from_args(args, session)
-        params = params_from_args(args)
+        params = track.params_from_args(args)
     except (CommandError, ValueError, LookupError) as exc:
         raise BuildFailed(f"rope selection: {exc}") from None
     job = track_ops.TrackJob(take, session, options, selection, int(init_frame), params)

@@ -71,6 +71,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("session", metavar="SESSION", help="the capture file (Motive CSV, C3D, ...)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the results into")
     add_selection_arguments(parser)
+    add_tracker_arguments(parser)
+
+
+def add_tracker_arguments(parser) -> None:
+    """The tracker's settings (read back by params_from_args); `build` offers the same ones."""
     parser.add_argument("--method", choices=("default", "thesis"), default="default",
                         help="default (both directions, gap repair) or the thesis's method as published")
     parser.add_argument("--online", action="store_true", help="causal tracking: forward from the init frame only")
