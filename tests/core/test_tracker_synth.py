@@ -7,6 +7,7 @@ synth = pytest.importorskip("ropemocap_addon.core.synth")
 
 pytestmark = pytest.mark.slow  # two 5 s physical simulations (about 1 s CPU each) and six tracker runs
 
+from ropemocap_addon.core.bench.track_bench import rope_label_masks  # noqa: E402
 from ropemocap_addon.core.tracker import RopeSelection, TrackParams, track  # noqa: E402
 
 
@@ -82,13 +83,9 @@ def labelling(session, truth, result):
     """Per trace j = true rope marker j: (observed samples on the right trace, recall of visible rope
     samples, share of taken points that are not rope, longest run of frames a marker is seen but its
     trace invented)."""
-    f, r = result.rope_status.shape
-    obs = result.rope_status == 0
-    pi = np.maximum(result.rope_point_index, 0)
-    right = obs & (truth.point_kind[pi] == 0) & (truth.point_marker[pi] == np.arange(r)[None])
+    obs, right, visible = rope_label_masks(session, truth, result)
+    r = obs.shape[1]
     rope_pts = truth.point_kind == 0
-    visible = np.zeros((f, r), dtype=bool)
-    visible[session.point_frame_index[rope_pts], truth.point_marker[rope_pts]] = True
     taken = result.point_trace >= 0
     false_rope = np.count_nonzero(taken & ~rope_pts) / max(1, np.count_nonzero(taken))
     longest = 0

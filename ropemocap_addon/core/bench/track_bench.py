@@ -44,8 +44,9 @@ def add_arguments(parser):
     parser.add_argument("--skip-thesis", action="store_true", help="do not time the thesis method")
 
 
-def accuracy(session, truth, result) -> dict:
-    """Observed samples on the right trace, recall of visible rope samples, invented error (mm)."""
+def rope_label_masks(session, truth, result):
+    """(F, R) bool masks (observed, right, visible) with trace j = true rope marker j: the trace took
+    a point, the point it took is rope marker j, and marker j was written at that frame."""
     f, r = result.rope_status.shape
     obs = result.rope_status == 0
     pi = np.maximum(result.rope_point_index, 0)
@@ -53,6 +54,13 @@ def accuracy(session, truth, result) -> dict:
     rope_pts = truth.point_kind == 0
     visible = np.zeros((f, r), dtype=bool)
     visible[session.point_frame_index[rope_pts], truth.point_marker[rope_pts]] = True
+    return obs, right, visible
+
+
+def accuracy(session, truth, result) -> dict:
+    """Observed samples on the right trace, recall of visible rope samples, invented error (mm)."""
+    obs, right, visible = rope_label_masks(session, truth, result)
+    rope_pts = truth.point_kind == 0
     err_mm = np.linalg.norm(result.rope - truth.rope, axis=2) * session.metres_per_unit * 1000.0
     return {
         "observed_right": float(right.sum() / max(1, obs.sum())),
