@@ -11,6 +11,7 @@ import importlib.util
 
 import numpy as np
 import pytest
+from evaluated import evaluated_vertices
 
 from ropemocap_addon.core.session import Session
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED, TrackResult
@@ -62,15 +63,6 @@ def rope_objects(take):
     return traces, curve
 
 
-def evaluated_points(ob):
-    dg = bpy.context.evaluated_depsgraph_get()
-    ev = ob.evaluated_get(dg)
-    mesh = ev.to_mesh()
-    pts = np.array([v.co[:] for v in mesh.vertices])
-    ev.to_mesh_clear()
-    return pts
-
-
 def test_rope_curve_follows_the_traces_and_marks_invented(clean_scene):
     take = new_take()
     result = hand_result()
@@ -85,7 +77,7 @@ def test_rope_curve_follows_the_traces_and_marks_invented(clean_scene):
     expected = cm_y_up_to_blender(result.rope)  # (F, R, 3)
     for k in (0, 4, 7, 11):
         clean_scene.frame_set(1 + k)
-        assert evaluated_points(curve) == pytest.approx(expected[k], abs=1e-5)
+        assert evaluated_vertices(curve) == pytest.approx(expected[k], abs=1e-5)
         for j, ob in enumerate(traces):
             invented = result.rope_status[k, j] == INVENTED
             assert ob["ropemocap_invented"] == int(invented), (k, j)
@@ -103,7 +95,7 @@ def test_rope_bevel_and_smooth_options(clean_scene):
     assert curve.data.bevel_depth == pytest.approx(0.01)
     assert curve.data.splines[0].type == 'NURBS' and curve.data.splines[0].resolution_u == 6
     clean_scene.frame_set(1)
-    pts = evaluated_points(curve)
+    pts = evaluated_vertices(curve)
     ends = cm_y_up_to_blender(hand_result().rope[0, [0, -1]])
     # a tube of radius 1 cm around the rope: every vertex within the rope's box grown by the radius
     lo, hi = cm_y_up_to_blender(hand_result().rope[0]).min(0), cm_y_up_to_blender(hand_result().rope[0]).max(0)

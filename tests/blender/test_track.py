@@ -12,6 +12,7 @@ import importlib.util
 
 import numpy as np
 import pytest
+from evaluated import evaluated_vertices
 from rope_scene import GAP, N_FRAMES, N_ROPE, make_session
 
 pytestmark = [
@@ -54,15 +55,6 @@ def rope_curve(take):
     return curve
 
 
-def curve_points(curve):
-    dg = bpy.context.evaluated_depsgraph_get()
-    ev = curve.evaluated_get(dg)
-    mesh = ev.to_mesh()
-    pts = np.array([v.co[:] for v in mesh.vertices])
-    ev.to_mesh_clear()
-    return pts
-
-
 def test_track_builds_rope_on_the_true_positions(scene_with_take):
     scene, take, _session, rope = scene_with_take
     scene.ropemocap.rope_radius = 0.0  # a line: the evaluated mesh's vertices are the curve points
@@ -73,7 +65,7 @@ def test_track_builds_rope_on_the_true_positions(scene_with_take):
     truth = mm_y_up_to_blender(rope)
     for k in (0, 10, 80, 119, 122, 160, N_FRAMES - 1):
         scene.frame_set(k + 1)
-        pts = curve_points(curve)
+        pts = evaluated_vertices(curve)
         if k in GAP[1]:
             observed = [j for j in range(N_ROPE) if j != GAP[0]]
             assert pts[observed] == pytest.approx(truth[k, observed], abs=1e-5)
@@ -282,8 +274,8 @@ def test_sample_session_end_to_end_against_ground_truth(clean_scene):
     expected = mm_y_up_to_blender(direct.rope)  # the file is in mm, Y up (sample_sessions/README.md)
     for k in range(0, truth.n_frames, 97):
         clean_scene.frame_set(1 + int(truth.frame_numbers[k]) - first)
-        assert curve_points(curve) == pytest.approx(expected[k], abs=1e-5), k
+        assert evaluated_vertices(curve) == pytest.approx(expected[k], abs=1e-5), k
         assert [ob["ropemocap_invented"] for ob in traces] == (direct.rope_status[k] == 1).astype(int).tolist()
     # at the idle frame every trace is on its true rope marker (within the capture noise, ~1 mm)
     clean_scene.frame_set(1 + truth.idle_frame - first)
-    assert curve_points(curve) == pytest.approx(mm_y_up_to_blender(truth.rope[truth.idle_index]), abs=0.005)
+    assert evaluated_vertices(curve) == pytest.approx(mm_y_up_to_blender(truth.rope[truth.idle_index]), abs=0.005)
