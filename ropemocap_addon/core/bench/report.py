@@ -203,6 +203,13 @@ def markdown(results, methods, lengths, markers_held, ours, command, per_case) -
         "any frame (or with no trace for the marker) is lost; mean / p95 are over the frames of the marker-gaps "
         "not lost.",
         "",
+        "Caveat: on gaps of 24 frames or more the default offline tracker may fill by simulating the rope "
+        "(a position-based chain under gravity above the floor, core/tracker/rope_dynamics.py); the sample "
+        "sessions' rope is simulated too (XPBD, other particle count, bending, drag and friction). A filler of "
+        "the same model family as the data has an edge here that a real rope may not give it; it gets weight "
+        "only where the take's own observed samples say it predicts them (the gap repair's self-validation), "
+        "and no parameter of it is taken from the generator.",
+        "",
         "Cells: mean / 95th percentile error in mm (lost % when any); column heads give the gap length in frames "
         "and the number of marker-gaps behind each cell.",
         "",

@@ -17,9 +17,12 @@ k, b = the first one after.
    through four samples on each side; pattern fill from the nearest fully seen
    neighbour on the left, on the right, and both blended by arc length; the same
    in the donors' moving frame (rotation included); the blended pattern fill with
-   a cubic-spline offset instead of a linear one; the first-pass estimate; and
+   a cubic-spline offset instead of a linear one; the first-pass estimate;
    structural versions of the spline, the first pass and the blended pattern
-   fill (moved onto the balls of rest-spacing radius around the rope neighbours).
+   fill (moved onto the balls of rest-spacing radius around the rope neighbours);
+   and, on gaps of DYNAMICS_MIN_MISSING frames or more, the rope itself simulated
+   through the gap between its observed neighbours (:mod:`.rope_dynamics`:
+   inextensible, under gravity, above the floor).
 3. *Self-validation*: which candidate is best depends on the motion (a slow
    swing suits the cubic, a rope dragged rigidly suits pattern fill, a skipping
    rope suits the moving frame). The take itself says which, using only the
@@ -54,13 +57,25 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import fillers
+from . import fillers, rope_dynamics
 from .api import OBSERVED
+from .rope_dynamics import RopeDynamics
 from .state import RopeArrays
 
 #: candidate fillers, in the order of :func:`candidates`' first axis
 CANDIDATES = ("linear", "hermite", "pattern_left", "pattern_right", "pattern_both", "neighbours", "spline",
-              "local_frame", "pattern_spline", "structural_spline", "structural_neighbours", "structural_pattern")
+              "local_frame", "pattern_spline", "structural_spline", "structural_neighbours", "structural_pattern",
+              "dynamics", "dynamics_stiff")
+#: substeps per second of the rope-physics candidates (see rope_dynamics)
+DYNAMICS_RATE_HZ = 480.0
+#: their relaxation factors (a plain and a stiffer rope: more substeps would do the latter, at twice the
+#: cost; which suits a take is for its self-validation to say)
+DYNAMICS_RELAXATIONS = (1.0, 1.5)
+#: ... which run on gaps of this many missing frames or more (bucket 24-47 up): over a shorter gap
+#: the cubic and pattern fills are nearly as good (bench accuracy at 20 frames: 14.3 mm pooled with
+#: physics from 6 frames, 16.5 without), and simulating the thousand-odd short gaps of a 10-minute
+#: take costs about 1 s, a third of the whole tracker
+DYNAMICS_MIN_MISSING = 24
 FALLBACK = CANDIDATES.index("neighbours")
 #: gap length buckets (missing frames): 1-2, 3-5, 6-11, 12-23, 24-47, 48-95, 96-191, 192+
 BUCKET_EDGES = np.array([3, 6, 12, 24, 48, 96, 192])
@@ -100,11 +115,13 @@ def _prev_next_observed(obs: np.ndarray):
 
 
 def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, projection_passes: int = 4,
-                validate: bool = True, seed: int = 0):
+                validate: bool = True, seed: int = 0, dynamics: RopeDynamics | None = None):
     """Replace every invented position of `arrays` (in place); observed samples never change.
 
     rest_spacing (R-1,) in file units. validate=False keeps the first-pass estimate (steps 1 and 4).
     seed: the validation gaps' placement (the result is deterministic for a given seed).
+    dynamics: gravity and frame rate for the rope-physics candidates (None: those candidates are
+    not run and give the first pass's estimate).
     Returns the blend weights of :func:`refine_by_validation` (None without validation), for tests.
     """
     pos, status = arrays.pos, arrays.status
@@ -117,7 +134,8 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
     rows = max(1, REPAIR_CHUNK // max(1, r))
     for f0 in range(0, n_frames, rows):  # in chunks of frames: bounded memory when much is invented
         _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, min(n_frames, f0 + rows))
-    weights = refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed) if validate else None
+    weights = (refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed, dynamics)
+               if validate else None)
     del prev, nxt, left, right
     project_rest_spacing(arrays, rest_spacing, projection_passes)
     return weights
@@ -136,10 +154,11 @@ def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1)
         pos[kk, jj] = est.astype(np.float32)
 
 
-def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None) -> np.ndarray:
+def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dynamics=None) -> np.ndarray:
     """(C, M, 3) float64: every filler of CANDIDATES for the two-sided gap samples (kk, jj, a, b);
     a filler that cannot run on a sample (no donor on that side) gives the first-pass estimate there.
-    seen: optional (M, R) count of observed frames in a..b per trace (see fillers.donors)."""
+    seen: optional (M, R) count of observed frames in a..b per trace (see fillers.donors).
+    dynamics: see repair_gaps (None: the physics candidates are the first-pass estimate)."""
     arc = np.concatenate(([0.0], np.cumsum(rest_spacing)))
     out = np.empty((len(CANDIDATES), len(kk), 3))
     out[0] = fillers.linear(pos, kk, jj, a, b)
@@ -157,12 +176,34 @@ def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None) -> 
     out[8] = fillers.spline(pos, obs, kk, jj, a, b, donor_l=dl, donor_r=dr, w_right=w_right)
     no_spline = ~np.isfinite(out[8, :, 0])
     out[8, no_spline] = out[4, no_spline]  # too few samples: the plain blended pattern fill
-    bad = ~np.isfinite(out[:9]).all(axis=2)
-    out[:9] = np.where(bad[:, :, None], out[FALLBACK][None], out[:9])
+    long_gap = (b - a - 1 >= DYNAMICS_MIN_MISSING) if dynamics is not None else np.zeros(len(kk), bool)
+    out[12:14] = np.nan
+    if long_gap.any():
+        out[12:14, long_gap] = rope_dynamics.fill(pos, kk[long_gap], jj[long_gap], a[long_gap], b[long_gap],
+                                                  dl[long_gap], dr[long_gap], rest_spacing, dynamics,
+                                                  DYNAMICS_RATE_HZ, DYNAMICS_RELAXATIONS)
+    bad = ~np.isfinite(out).all(axis=2)
+    bad[9:12] = False  # the structural ones are made next, from repaired candidates
+    out = np.where(bad[:, :, None], out[FALLBACK][None], out)
     out[9] = fillers.structural(out[6], pos, kk, jj, rest_spacing)
     out[10] = fillers.structural(out[5], pos, kk, jj, rest_spacing)
     out[11] = fillers.structural(out[4], pos, kk, jj, rest_spacing)
+    # (the physics candidates are not moved onto the neighbours' balls: inside a block the neighbours
+    # are first-pass estimates, and pulling the simulated rope towards them made it worse)
     return out
+
+
+def active_candidates(dynamics) -> np.ndarray:
+    """(C, B) bool: the candidates that really run on each gap length bucket (the physics ones need
+    `dynamics` and gaps of DYNAMICS_MIN_MISSING frames or more)."""
+    n_buckets = len(BUCKET_EDGES) + 1
+    active = np.ones((len(CANDIDATES), n_buckets), bool)
+    physics = [CANDIDATES.index("dynamics"), CANDIDATES.index("dynamics_stiff")]
+    if dynamics is None:
+        active[physics] = False
+    else:
+        active[np.ix_(physics, np.arange(n_buckets) < bucket_of(np.array([DYNAMICS_MIN_MISSING]))[0])] = False
+    return active
 
 
 def observed_counts(obs: np.ndarray) -> np.ndarray:
@@ -177,7 +218,7 @@ def bucket_of(n_missing: np.ndarray) -> np.ndarray:
     return np.searchsorted(BUCKET_EDGES, n_missing, side="right")
 
 
-def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: int = 0):
+def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: int = 0, dynamics=None):
     """Steps 2-3 for every two-sided gap sample of pos (in place, invented samples only).
 
     Returns the (R·B, C) blend weights of group trace·B + bucket (B = len(BUCKET_EDGES) + 1; rows of
@@ -199,12 +240,12 @@ def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: i
     above = right[kk, jj].astype(np.int64) - jj - 1
     cum_obs = observed_counts(obs)
     weights = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing, group, a, n_missing,
-                                 below, above, n_buckets, seed)
+                                 below, above, n_buckets, seed, dynamics)
     step = max(1, REPAIR_CHUNK // max(1, r))
     for c0 in range(0, len(kk), step):  # chunks of samples: bounded memory on long takes
         c = slice(c0, c0 + step)
         cand = candidates(pos, obs, left, right, rest_spacing, kk[c], jj[c], a[c], b[c],
-                          cum_obs[b[c] + 1] - cum_obs[a[c]])
+                          cum_obs[b[c] + 1] - cum_obs[a[c]], dynamics)
         pos[kk[c], jj[c]] = np.einsum("cm,cmx->mx", weights[group[c]].T, cand).astype(np.float32)
     return weights
 
@@ -262,7 +303,7 @@ def _valid_starts(cum: np.ndarray, grid: np.ndarray, length: int, count: int, sp
 
 
 def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing, below, above, n_buckets,
-                       seed: int = 0) -> np.ndarray:
+                       seed: int = 0, dynamics=None) -> np.ndarray:
     """(R·n_buckets, C) blend weights per (trace, bucket) group from artificial gaps (step 3).
 
     arrays_real = (prev, nxt, left, right, cum_obs) of the real observations (see repair_gaps and
@@ -318,7 +359,8 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
         if not vk:
             continue
         vk, vj, va, vg, hk, hj, fk, fj, hs = (np.concatenate(x) for x in (vk, vj, va, vg, hk, hj, fk, fj, hs))
-        err = _validation_errors(pos, obs, arrays_real, rest_spacing, length, (vk, vj, va), (hk, hj, hs), (fk, fj))
+        err = _validation_errors(pos, obs, arrays_real, rest_spacing, length, (vk, vj, va), (hk, hj, hs), (fk, fj),
+                                 dynamics)
         for c in range(n_cand):
             sums[c] += np.bincount(vg, weights=err[c], minlength=n_groups)
         counts += np.bincount(vg, minlength=n_groups)
@@ -339,12 +381,13 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
     score = np.where((counts > 0)[None], score, pooled[:, gb])
     score = np.maximum(score, 1e-12)
     inv = score ** -BLEND_POWER
+    inv[~active_candidates(dynamics)[:, gb]] = 0.0  # not run: their rows are copies of the fallback
     w = (inv / inv.sum(axis=0, keepdims=True)).T  # (G, C)
     weights[usable] = w[usable]
     return weights
 
 
-def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hidden, hidden_all):
+def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hidden, hidden_all, dynamics=None):
     """(C, Mv) squared error of every candidate on artificial gaps of `length` frames.
 
     targets = (vk, vj, va): the scored samples, their trace and the frame before their gap;
@@ -375,7 +418,7 @@ def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hid
         hid = np.zeros((len(windows), obs.shape[1]), bool)
         hid[np.searchsorted(windows, hs), hj] = True
         seen = cum_obs[vb + 1] - cum_obs[va] - length * hid[np.searchsorted(windows, va + 1)]
-        cand = candidates(pos, obs_v, left, right, rest_spacing, vk, vj, va, vb, seen)
+        cand = candidates(pos, obs_v, left, right, rest_spacing, vk, vj, va, vb, seen, dynamics)
     finally:
         pos[hk, hj] = saved_pos
         left[rows], right[rows] = saved_l, saved_r

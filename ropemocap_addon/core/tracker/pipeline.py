@@ -13,6 +13,7 @@ from .errors import Cancelled
 from .gap_repair import repair_gaps
 from .init_phase import initialise, reorder_by_probe
 from .params import resolve
+from .rope_dynamics import RopeDynamics
 from .selection import init_frame_index, select_points
 from .state import RopeArrays
 from .thesis import track_thesis
@@ -62,7 +63,9 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         rest = refine_rest_spacing(arrays, rest)
     if not res.online and res.method == "default":
         t = time.perf_counter()
-        repair_gaps(arrays, rest)
+        dynamics = RopeDynamics.for_capture(session.fps, session.metres_per_unit, session.up_index,
+                                            lowest_rope_height(arrays, session.up_index))
+        repair_gaps(arrays, rest, dynamics=dynamics)
         timings["gap_repair"] = time.perf_counter() - t
     report(0.8)
     t = time.perf_counter()
@@ -89,6 +92,15 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         timings=timings,
         notes=notes,
     )
+
+
+def lowest_rope_height(arrays: RopeArrays, up_index: int) -> float | None:
+    """The lowest observed rope sample's height (file units): where the floor is, as far as the rope
+    knows (a rope that never touches it only says the floor is no higher). None: nothing observed."""
+    obs = arrays.status == OBSERVED
+    if not obs.any():
+        return None
+    return float(np.where(obs, arrays.pos[:, :, up_index], np.inf).min())
 
 
 #: the rope's length between two markers is estimated as this percentile of the chords seen
