@@ -131,3 +131,33 @@ def test_a_free_tip_lying_on_the_floor_stays_on_it():
     no_floor = RopeDynamics.for_capture(FPS, MM, 1)
     falls = rope_dynamics.fill(pos, kk, jj, a, b, jj - 1, no_right, rest, no_floor, 480.0)[0]
     assert falls[:, 1].min() < -0.5 * spacing  # through the floor it would swing down
+
+
+def test_on_a_simulated_skipping_rope_the_physics_candidates_cut_the_long_gap_error():
+    """Gap repair on the jump_rope sample's true rope (plus 0.5 mm jitter) with 30-frame holes:
+    with the physics candidates the error is clearly lower than with the kinematic fillers alone."""
+    import json
+    from pathlib import Path
+
+    z = np.load(Path(__file__).resolve().parents[2] / "sample_sessions" / "jump_rope.truth.npz")
+    facts = json.loads(str(z["facts"]))
+    rng = np.random.default_rng(3)
+    true = z["rope"]
+    noisy = (true + rng.normal(0.0, 0.5, true.shape)).astype(np.float32)
+    f, r, _ = true.shape
+    missing = np.zeros((f, r), bool)
+    for start in range(200, f - 60, 97):  # one 30-frame hole every ~0.8 s, on inner markers in turn
+        missing[start:start + 30, 1 + (start // 97) % (r - 2)] = True
+    rest = z["rest_spacing_m"] * 1000.0
+
+    def error(dynamics):
+        arr = RopeArrays(f, r, 1)
+        arr.pos[:] = np.where(missing[..., None], np.nan, noisy)
+        arr.status[:] = np.where(missing, INVENTED, OBSERVED)
+        gr.repair_gaps(arr, rest, dynamics=dynamics)
+        return np.linalg.norm(arr.pos[missing] - true[missing], axis=1).mean()
+
+    up = "XYZ".index(facts["up_axis"])
+    with_physics = error(RopeDynamics.for_capture(facts["fps"], MM, up, float(noisy[..., up].min())))
+    kinematic = error(None)
+    assert with_physics < 0.6 * kinematic, (with_physics, kinematic)  # measured 13.4 vs 30.3 mm

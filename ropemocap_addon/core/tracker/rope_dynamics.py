@@ -48,6 +48,9 @@ SUB_PARTICLES = 3
 ITERATIONS = 2
 #: gaps longer than this (frames) are not simulated (NaN: the caller falls back)
 MAX_FRAMES = 240
+#: the solver's arithmetic: float32 halves the memory traffic of the many small array operations and
+#: keeps 0.3 µm at 5 m in mm units, far below any capture's noise
+SIM_DTYPE = np.float32
 #: standard gravity, m/s²
 G_M_S2 = 9.80665
 
@@ -112,7 +115,12 @@ def simulate(x0, v0, pin_first, pin_last, first_mask, last_mask, factors, seg, g
     g_count, n_p, _ = x0.shape
     n_frames = pin_first.shape[1] - 1
     h = 1.0 / substeps
-    x, v = x0.copy(), v0.copy()
+    dt = SIM_DTYPE
+    x, v = x0.astype(dt), v0.astype(dt)
+    pin_first, pin_last = pin_first.astype(dt), pin_last.astype(dt)
+    factors = tuple(f.astype(dt) for f in factors)
+    seg = seg.astype(dt)
+    gravity = np.asarray(gravity, dt)
     rows = np.arange(g_count)
 
     def keep(xs):
