@@ -161,3 +161,24 @@ def test_on_a_simulated_skipping_rope_the_physics_candidates_cut_the_long_gap_er
     with_physics = error(RopeDynamics.for_capture(facts["fps"], MM, up, float(noisy[..., up].min())))
     kinematic = error(None)
     assert with_physics < 0.6 * kinematic, (with_physics, kinematic)  # measured 13.4 vs 30.3 mm
+
+
+def test_samples_whose_physics_weight_is_nil_are_not_simulated(monkeypatch):
+    pos = _spinning_rope(f=300)
+    f, r, _ = pos.shape
+    obs = np.ones((f, r), bool)
+    kk, jj, a, b = _gap(3, 100, 131)
+    obs[kk, 3] = False
+    left, right = gr._nearest_observed_along_rope(obs)
+    rest = np.full(r - 1, 150.0)
+    dyn = RopeDynamics.for_capture(FPS, MM, 1)
+    simulated = []
+    real_fill = rope_dynamics.fill
+    monkeypatch.setattr(rope_dynamics, "fill", lambda *args: simulated.append(len(args[1])) or real_fill(*args))
+    wanted = np.arange(len(kk)) < 10
+    cand = gr.candidates(pos, obs, left, right, rest, kk, jj, a, b, dynamics=dyn, physics_wanted=wanted)
+    assert simulated == [10]
+    physics = [gr.CANDIDATES.index("dynamics"), gr.CANDIDATES.index("dynamics_stiff")]
+    np.testing.assert_array_equal(cand[physics][:, ~wanted], np.broadcast_to(cand[gr.FALLBACK][~wanted],
+                                                                              (2, len(kk) - 10, 3)))
+    assert not np.allclose(cand[physics[0]][wanted], cand[gr.FALLBACK][wanted])

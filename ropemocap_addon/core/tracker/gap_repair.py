@@ -66,6 +66,8 @@ from .state import RopeArrays
 CANDIDATES = ("linear", "hermite", "pattern_left", "pattern_right", "pattern_both", "neighbours", "spline",
               "local_frame", "pattern_spline", "structural_spline", "structural_neighbours", "structural_pattern",
               "dynamics", "dynamics_stiff")
+#: a group's physics candidates are simulated on its real gaps only if their blend weight exceeds this
+PHYSICS_MIN_WEIGHT = 1e-3
 #: substeps per second of the rope-physics candidates (see rope_dynamics)
 DYNAMICS_RATE_HZ = 480.0
 #: their relaxation factors (a plain and a stiffer rope: more substeps would do the latter, at twice the
@@ -154,11 +156,14 @@ def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1)
         pos[kk, jj] = est.astype(np.float32)
 
 
-def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dynamics=None) -> np.ndarray:
+def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dynamics=None,
+               physics_wanted=None) -> np.ndarray:
     """(C, M, 3) float64: every filler of CANDIDATES for the two-sided gap samples (kk, jj, a, b);
     a filler that cannot run on a sample (no donor on that side) gives the first-pass estimate there.
     seen: optional (M, R) count of observed frames in a..b per trace (see fillers.donors).
-    dynamics: see repair_gaps (None: the physics candidates are the first-pass estimate)."""
+    dynamics: see repair_gaps (None: the physics candidates are the first-pass estimate).
+    physics_wanted: optional (M,) bool, the samples whose physics estimate will be used (elsewhere those
+    candidates are the first-pass estimate: a simulation is the dearest filler by far)."""
     arc = np.concatenate(([0.0], np.cumsum(rest_spacing)))
     out = np.empty((len(CANDIDATES), len(kk), 3))
     out[0] = fillers.linear(pos, kk, jj, a, b)
@@ -177,6 +182,8 @@ def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dyn
     no_spline = ~np.isfinite(out[8, :, 0])
     out[8, no_spline] = out[4, no_spline]  # too few samples: the plain blended pattern fill
     long_gap = (b - a - 1 >= DYNAMICS_MIN_MISSING) if dynamics is not None else np.zeros(len(kk), bool)
+    if physics_wanted is not None:
+        long_gap &= physics_wanted
     out[12:14] = np.nan
     if long_gap.any():
         out[12:14, long_gap] = rope_dynamics.fill(pos, kk[long_gap], jj[long_gap], a[long_gap], b[long_gap],
@@ -241,11 +248,14 @@ def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: i
     cum_obs = observed_counts(obs)
     weights = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing, group, a, n_missing,
                                  below, above, n_buckets, seed, dynamics)
+    physics = ~active_candidates(None)[:, 0]
+    # the physics candidates are simulated only where the validation gave them a say
+    physics_wanted = weights[group][:, physics].max(axis=1) > PHYSICS_MIN_WEIGHT
     step = max(1, REPAIR_CHUNK // max(1, r))
     for c0 in range(0, len(kk), step):  # chunks of samples: bounded memory on long takes
         c = slice(c0, c0 + step)
         cand = candidates(pos, obs, left, right, rest_spacing, kk[c], jj[c], a[c], b[c],
-                          cum_obs[b[c] + 1] - cum_obs[a[c]], dynamics)
+                          cum_obs[b[c] + 1] - cum_obs[a[c]], dynamics, physics_wanted[c])
         pos[kk[c], jj[c]] = np.einsum("cm,cmx->mx", weights[group[c]].T, cand).astype(np.float32)
     return weights
 
