@@ -105,7 +105,7 @@ def test_gap_repair_with_dynamics_fills_a_turning_rope_and_without_it_never_weig
     with_dyn, _ = repaired(RopeDynamics.for_capture(FPS, MM, 1))
     assert np.linalg.norm(with_dyn - pos[400:430, 3], axis=1).max() < 2.0
     _, weights = repaired(None)
-    physics = [gr.CANDIDATES.index("dynamics"), gr.CANDIDATES.index("dynamics_stiff")]
+    physics = gr.PHYSICS
     assert (weights[:, physics] == 0).all()
 
 
@@ -178,7 +178,7 @@ def test_samples_whose_physics_weight_is_nil_are_not_simulated(monkeypatch):
     wanted = np.arange(len(kk)) < 10
     cand = gr.candidates(pos, obs, left, right, rest, kk, jj, a, b, dynamics=dyn, physics_wanted=wanted)
     assert simulated == [10]
-    physics = [gr.CANDIDATES.index("dynamics"), gr.CANDIDATES.index("dynamics_stiff")]
+    physics = gr.PHYSICS
     np.testing.assert_array_equal(cand[physics][:, ~wanted], np.broadcast_to(cand[gr.FALLBACK][~wanted],
                                                                               (2, len(kk) - 10, 3)))
     assert not np.allclose(cand[physics[0]][wanted], cand[gr.FALLBACK][wanted])

@@ -66,8 +66,8 @@ from .state import RopeArrays
 CANDIDATES = ("linear", "hermite", "pattern_left", "pattern_right", "pattern_both", "neighbours", "spline",
               "local_frame", "pattern_spline", "structural_spline", "structural_neighbours", "structural_pattern",
               "dynamics", "dynamics_stiff")
-#: a group's physics candidates are simulated on its real gaps only if their blend weight exceeds this
-PHYSICS_MIN_WEIGHT = 1e-3
+#: the rope-physics candidates (rope_dynamics.fill, one per relaxation factor)
+PHYSICS = np.array([CANDIDATES.index("dynamics"), CANDIDATES.index("dynamics_stiff")])
 #: substeps per second of the rope-physics candidates (see rope_dynamics)
 DYNAMICS_RATE_HZ = 480.0
 #: their relaxation factors (a plain and a stiffer rope: more substeps would do the latter, at twice the
@@ -78,6 +78,8 @@ DYNAMICS_RELAXATIONS = (1.0, 1.5)
 #: physics from 6 frames, 16.5 without), and simulating the thousand-odd short gaps of a 10-minute
 #: take costs about 1 s, a third of the whole tracker
 DYNAMICS_MIN_MISSING = 24
+#: a group's physics candidates are simulated on its real gaps only if their blend weight exceeds this
+PHYSICS_MIN_WEIGHT = 1e-3
 FALLBACK = CANDIDATES.index("neighbours")
 #: gap length buckets (missing frames): 1-2, 3-5, 6-11, 12-23, 24-47, 48-95, 96-191, 192+
 BUCKET_EDGES = np.array([3, 6, 12, 24, 48, 96, 192])
@@ -184,9 +186,9 @@ def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dyn
     long_gap = (b - a - 1 >= DYNAMICS_MIN_MISSING) if dynamics is not None else np.zeros(len(kk), bool)
     if physics_wanted is not None:
         long_gap &= physics_wanted
-    out[12:14] = np.nan
+    out[PHYSICS] = np.nan
     if long_gap.any():
-        out[12:14, long_gap] = rope_dynamics.fill(pos, kk[long_gap], jj[long_gap], a[long_gap], b[long_gap],
+        out[PHYSICS[:, None], long_gap] = rope_dynamics.fill(pos, kk[long_gap], jj[long_gap], a[long_gap], b[long_gap],
                                                   dl[long_gap], dr[long_gap], rest_spacing, dynamics,
                                                   DYNAMICS_RATE_HZ, DYNAMICS_RELAXATIONS)
     bad = ~np.isfinite(out).all(axis=2)
@@ -205,11 +207,10 @@ def active_candidates(dynamics) -> np.ndarray:
     `dynamics` and gaps of DYNAMICS_MIN_MISSING frames or more)."""
     n_buckets = len(BUCKET_EDGES) + 1
     active = np.ones((len(CANDIDATES), n_buckets), bool)
-    physics = [CANDIDATES.index("dynamics"), CANDIDATES.index("dynamics_stiff")]
     if dynamics is None:
-        active[physics] = False
+        active[PHYSICS] = False
     else:
-        active[np.ix_(physics, np.arange(n_buckets) < bucket_of(np.array([DYNAMICS_MIN_MISSING]))[0])] = False
+        active[np.ix_(PHYSICS, np.arange(n_buckets) < bucket_of(np.array([DYNAMICS_MIN_MISSING]))[0])] = False
     return active
 
 
@@ -248,9 +249,8 @@ def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: i
     cum_obs = observed_counts(obs)
     weights = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing, group, a, n_missing,
                                  below, above, n_buckets, seed, dynamics)
-    physics = ~active_candidates(None)[:, 0]
     # the physics candidates are simulated only where the validation gave them a say
-    physics_wanted = weights[group][:, physics].max(axis=1) > PHYSICS_MIN_WEIGHT
+    physics_wanted = weights[group][:, PHYSICS].max(axis=1) > PHYSICS_MIN_WEIGHT
     step = max(1, REPAIR_CHUNK // max(1, r))
     for c0 in range(0, len(kk), step):  # chunks of samples: bounded memory on long takes
         c = slice(c0, c0 + step)

@@ -100,10 +100,10 @@ def chain_shape(markers: np.ndarray) -> np.ndarray:
     return np.concatenate(pieces, axis=1)
 
 
-def simulate(x0, v0, pin_first, pin_last, first_mask, last_mask, factors, seg, gravity, substeps,
-             floor=None, up_index=1, record=None):
+def simulate(x0, v0, pin_first, pin_last, first_mask, last_mask, factors, seg, gravity, substeps, record,
+             floor=None, up_index=1):
     """Step chains through frames; returns (G, T+1, 3): the position of particle record (G,) int of
-    each chain at frames 0..T (record None: (G, T+1, P, 3), every particle).
+    each chain (the hidden marker) at frames 0..T.
 
     x0, v0: (G, P, 3) positions and velocities (per frame) at frame 0. pin_first / pin_last (G, T+1, 3):
     where the particles of first_mask / last_mask (G, P) bool are held at each frame (linear in
@@ -122,12 +122,8 @@ def simulate(x0, v0, pin_first, pin_last, first_mask, last_mask, factors, seg, g
     seg = seg.astype(dt)
     gravity = np.asarray(gravity, dt)
     rows = np.arange(g_count)
-
-    def keep(xs):
-        return xs if record is None else xs[rows, record]
-
-    out = np.empty((g_count, n_frames + 1, 3) if record is not None else (g_count, n_frames + 1, n_p, 3))
-    out[:, 0] = keep(x)
+    out = np.empty((g_count, n_frames + 1, 3))
+    out[:, 0] = x[rows, record]
     fmask, lmask = first_mask[:, :, None], last_mask[:, :, None]
     ca, cb = factors
     # red-black sweeps as strided views: segments 0, 2, 4, ... then 1, 3, 5, ... are independent
@@ -160,7 +156,7 @@ def simulate(x0, v0, pin_first, pin_last, first_mask, last_mask, factors, seg, g
                     np.maximum(xp[:, :, up_index], floor, out=xp[:, :, up_index])
             v = (xp - x) * substeps
             x = xp
-        out[:, f + 1] = keep(x)
+        out[:, f + 1] = x[rows, record]
     return out
 
 
@@ -267,8 +263,8 @@ def _simulate_gaps(pos, gaps, arc, dynamics, substeps, relaxations):
     track = simulate(every(x0), every(v0), every(pos[frames, twice(lo)[:, None]].astype(np.float64)),
                      every(pos[frames, twice(hi)[:, None]].astype(np.float64)), every(twice(first_mask)),
                      every(twice(last_mask)), (relax * every(twice(ca)), relax * every(twice(cb))),
-                     every(twice(seg)), dynamics.gravity, substeps, dynamics.floor, dynamics.up_index,
-                     record=every(twice((j - lo) * SUB_PARTICLES)))
+                     every(twice(seg)), dynamics.gravity, substeps, every(twice((j - lo) * SUB_PARTICLES)),
+                     dynamics.floor, dynamics.up_index)
     marker = track.reshape(n_var, 2, g, n_len + 1, 3)
     fwd, bwd = marker[:, 0], marker[:, 1]
     length = (b - a)[:, None]
