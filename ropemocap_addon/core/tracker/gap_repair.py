@@ -124,8 +124,8 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
 
     rest_spacing (R-1,) in file units. validate=False keeps the first-pass estimate (steps 1 and 4).
     seed: the validation gaps' placement (the result is deterministic for a given seed).
-    dynamics: gravity and frame rate for the rope-physics candidates (None: those candidates are
-    not run and give the first pass's estimate).
+    dynamics: gravity, frame rate and floor for the rope-physics candidates (None: those candidates
+    are not run and give the first pass's estimate).
     Returns the blend weights of :func:`refine_by_validation` (None without validation), for tests.
     """
     pos, status = arrays.pos, arrays.status
@@ -250,7 +250,7 @@ def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: i
     weights = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing, group, a, n_missing,
                                  below, above, n_buckets, seed, dynamics)
     # the physics candidates are simulated only where the validation gave them a say
-    physics_wanted = weights[group][:, PHYSICS].max(axis=1) > PHYSICS_MIN_WEIGHT
+    physics_wanted = (weights[:, PHYSICS].max(axis=1) > PHYSICS_MIN_WEIGHT)[group]
     step = max(1, REPAIR_CHUNK // max(1, r))
     for c0 in range(0, len(kk), step):  # chunks of samples: bounded memory on long takes
         c = slice(c0, c0 + step)

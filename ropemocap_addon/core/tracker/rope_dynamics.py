@@ -253,7 +253,7 @@ def _simulate_gaps(pos, gaps, arc, dynamics, substeps, relaxations):
     def twice(arr):  # the forward chains, then the backward ones
         return np.concatenate((arr, arr))
 
-    x0, v0 = _initial_state(pos, twice(lo), twice(span), start, direction, twice(inv_mass), twice(seg), n_p)
+    x0, v0 = _initial_state(pos, twice(lo), twice(span), start, direction, (twice(ca), twice(cb)), twice(seg), n_p)
     n_var = len(relaxations)
 
     def every(arr):  # ... of every variant
@@ -287,10 +287,11 @@ def _slope_weights(n: int) -> np.ndarray:
     return np.linalg.pinv(design)[1]
 
 
-def _initial_state(pos, lo, span, start, direction, inv_mass, seg, n_p):
+def _initial_state(pos, lo, span, start, direction, factors, seg, n_p):
     """(x0, v0) (G, n_p, 3): each chain's shape at frame `start` (markers lo .. lo + span, padded to
     n_p particles by repeating its last) and its velocity (per frame, in the direction of the run)
-    from the shapes at start, start - direction, ... (fewer near the take's edge; none: at rest)."""
+    from the shapes at start, start - direction, ... (fewer near the take's edge; none: at rest).
+    factors, seg: as for :func:`simulate`."""
     n_frames = pos.shape[0]
 
     def shape(frames):
@@ -301,7 +302,7 @@ def _initial_state(pos, lo, span, start, direction, inv_mass, seg, n_p):
             chain = chain_shape(pos[frames[rows, None], markers].astype(np.float64))
             out[rows, :chain.shape[1]] = chain
             out[rows, chain.shape[1]:] = chain[:, -1:]
-        return _project(out, inv_mass, seg)
+        return _project(out, factors, seg)
 
     x0 = shape(start)
     back = start[:, None] - direction[:, None] * np.arange(VELOCITY_SAMPLES)[None]  # (G, S)
@@ -317,17 +318,16 @@ def _initial_state(pos, lo, span, start, direction, inv_mass, seg, n_p):
     return x0, v0
 
 
-def _project(x, inv_mass, seg, passes: int = 4):
-    """(G, P, 3) chain shapes moved onto their segment lengths seg (G, P-1) (a few Gauss-Seidel
-    passes; a segment of length 0 is padding and left alone)."""
+def _project(x, factors, seg, passes: int = 4):
+    """(G, P, 3) chain shapes moved onto their segment lengths seg (G, P-1): a few Gauss-Seidel
+    passes with the correction shares `factors` of :func:`simulate` (0 on padding)."""
     x = x.copy()
+    ca, cb = factors
     for _ in range(passes):
         for i in range(x.shape[1] - 1):
-            wa, wb = inv_mass[:, i], inv_mass[:, i + 1]
-            wsum = np.where(seg[:, i] > 0, wa + wb, 0.0)
             d = x[:, i + 1] - x[:, i]
             n = np.sqrt((d * d).sum(axis=1))
-            corr = np.where(wsum > 0, (n - seg[:, i]) / np.maximum(n, 1e-12) / np.maximum(wsum, 1e-12), 0.0)
-            x[:, i] += (wa * corr)[:, None] * d
-            x[:, i + 1] -= (wb * corr)[:, None] * d
+            corr = ((n - seg[:, i]) / np.maximum(n, 1e-12))[:, None] * d
+            x[:, i] += ca[:, i, None] * corr
+            x[:, i + 1] -= cb[:, i, None] * corr
     return x
