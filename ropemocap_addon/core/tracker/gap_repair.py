@@ -12,6 +12,9 @@ k, b = the first one after.
    uses its one side only; a sample seen from one side of the rope only (a rope
    end) is carried in the local frame of its three nearest observed markers.
    Repeated twice because a neighbour's position at a or b may be invented.
+   A rope end's gap of HAND_MIN_MISSING frames or more is then carried with the
+   hand that holds it, where one is found (:mod:`.hand_fill`): the other
+   markers of a hidden end block lean on this estimate.
 2. *Candidates* (every sample of a gap with both ends observed), see
    :mod:`.fillers`: linear; cubic Hermite from the end velocities; cubic spline
    through four samples on each side; pattern fill from the nearest fully seen
@@ -22,7 +25,9 @@ k, b = the first one after.
    fill (moved onto the balls of rest-spacing radius around the rope neighbours);
    and, on gaps of DYNAMICS_MIN_MISSING frames or more, the rope itself simulated
    through the gap between its observed neighbours (:mod:`.rope_dynamics`:
-   inextensible, under gravity, above the floor).
+   inextensible, under gravity, above the floor); on a rope end's gaps of
+   HAND_MIN_MISSING frames or more, the rigid fill from the character's markers
+   that move with it (the hand, :mod:`.hand_fill`).
 3. *Self-validation*: which candidate is best depends on the motion (a slow
    swing suits the cubic, a rope dragged rigidly suits pattern fill, a skipping
    rope suits the moving frame). The take itself says which, using only the
@@ -57,15 +62,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import fillers, rope_dynamics
+from . import fillers, hand_fill, rope_dynamics
 from .api import OBSERVED
+from .hand_fill import CharacterPoints
 from .rope_dynamics import RopeDynamics
 from .state import RopeArrays
 
 #: candidate fillers, in the order of :func:`candidates`' first axis
 CANDIDATES = ("linear", "hermite", "pattern_left", "pattern_right", "pattern_both", "neighbours", "spline",
               "local_frame", "pattern_spline", "structural_spline", "structural_neighbours", "structural_pattern",
-              "dynamics", "dynamics_stiff")
+              "dynamics", "dynamics_stiff", "hand")
 #: the rope-physics candidates (rope_dynamics.fill, one per relaxation factor)
 PHYSICS = np.array([CANDIDATES.index("dynamics"), CANDIDATES.index("dynamics_stiff")])
 #: substeps per second of the rope-physics candidates (see rope_dynamics)
@@ -78,8 +84,13 @@ DYNAMICS_RELAXATIONS = (1.0, 1.5)
 #: physics from 6 frames, 16.5 without), and simulating the thousand-odd short gaps of a 10-minute
 #: take costs about 1 s, a third of the whole tracker
 DYNAMICS_MIN_MISSING = 24
-#: a group's physics candidates are simulated on its real gaps only if their blend weight exceeds this
-PHYSICS_MIN_WEIGHT = 1e-3
+#: the rigid fill of a rope end from the hand holding it (hand_fill)
+HAND = CANDIDATES.index("hand")
+#: ... which runs on rope-end gaps of this many missing frames or more (bucket 12-23 up): over
+#: shorter ones the cubic spline is as good, and every gap costs a search for its hand
+HAND_MIN_MISSING = 12  # a bucket edge
+#: a group's dear candidates (physics, hand) run on its real gaps only if their blend weight exceeds this
+DEAR_MIN_WEIGHT = 1e-3
 FALLBACK = CANDIDATES.index("neighbours")
 #: gap length buckets (missing frames): 1-2, 3-5, 6-11, 12-23, 24-47, 48-95, 96-191, 192+
 BUCKET_EDGES = np.array([3, 6, 12, 24, 48, 96, 192])
@@ -119,13 +130,16 @@ def _prev_next_observed(obs: np.ndarray):
 
 
 def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, projection_passes: int = 4,
-                validate: bool = True, seed: int = 0, dynamics: RopeDynamics | None = None):
+                validate: bool = True, seed: int = 0, dynamics: RopeDynamics | None = None,
+                character: CharacterPoints | None = None):
     """Replace every invented position of `arrays` (in place); observed samples never change.
 
     rest_spacing (R-1,) in file units. validate=False keeps the first-pass estimate (steps 1 and 4).
     seed: the validation gaps' placement (the result is deterministic for a given seed).
     dynamics: gravity, frame rate and floor for the rope-physics candidates (None: those candidates
     are not run and give the first pass's estimate).
+    character: the capture's character points, for the rigid fill of the rope ends from the hand
+    holding them (None: that candidate is not run).
     Returns the blend weights of :func:`refine_by_validation` (None without validation), for tests.
     """
     pos, status = arrays.pos, arrays.status
@@ -137,15 +151,16 @@ def repair_gaps(arrays: RopeArrays, rest_spacing: np.ndarray, sweeps: int = 2, p
     left, right = _nearest_observed_along_rope(obs)
     rows = max(1, REPAIR_CHUNK // max(1, r))
     for f0 in range(0, n_frames, rows):  # in chunks of frames: bounded memory when much is invented
-        _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, min(n_frames, f0 + rows))
-    weights = (refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed, dynamics)
+        _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, min(n_frames, f0 + rows),
+                     character)
+    weights = (refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed, dynamics, character)
                if validate else None)
     del prev, nxt, left, right
     project_rest_spacing(arrays, rest_spacing, projection_passes)
     return weights
 
 
-def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1):
+def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1, character=None):
     """Step 1 for the invented samples of frames f0..f1-1 (in place)."""
     n_frames = obs.shape[0]
     kk, jj = np.nonzero(~obs[f0:f1])
@@ -156,16 +171,33 @@ def _repair_rows(pos, obs, prev, nxt, left, right, rest_spacing, sweeps, f0, f1)
     for _ in range(sweeps):
         est = fillers.neighbours_motion(pos, obs, left, right, rest_spacing, kk, jj, a, b)
         pos[kk, jj] = est.astype(np.float32)
+    held_end_first_pass(pos, kk, jj, a, b, character)
+
+
+def held_end_first_pass(pos, kk, jj, a, b, character):
+    """Step 1 at the rope ends, where a hand holds them: samples of two-sided rope-end gaps of
+    HAND_MIN_MISSING frames or more re-estimated from the hand (in place, where one is found). Seen
+    from one side of the rope only, the neighbours' motion carries a hidden end badly (on the sample
+    sessions' end blocks 110-230 mm off at 30 frames, the hand 20-55 mm), and the first pass is what
+    the fillers of the block's other markers lean on."""
+    use = hand_samples(jj, b - a - 1, pos.shape[1], character) & (a >= 0) & (b < pos.shape[0])
+    if not use.any():
+        return
+    idx = np.flatnonzero(use)
+    est = hand_fill.fill(pos, kk[idx], jj[idx], a[idx], b[idx], character)
+    found = np.isfinite(est[:, 0])
+    pos[kk[idx[found]], jj[idx[found]]] = est[found].astype(np.float32)
 
 
 def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dynamics=None,
-               physics_wanted=None) -> np.ndarray:
+               physics_wanted=None, character=None, hand_wanted=None) -> np.ndarray:
     """(C, M, 3) float64: every filler of CANDIDATES for the two-sided gap samples (kk, jj, a, b);
     a filler that cannot run on a sample (no donor on that side) gives the first-pass estimate there.
     seen: optional (M, R) count of observed frames in a..b per trace (see fillers.donors).
     dynamics: see repair_gaps (None: the physics candidates are the first-pass estimate).
     physics_wanted: optional (M,) bool, the samples whose physics estimate will be used (elsewhere those
-    candidates are the first-pass estimate: a simulation is the dearest filler by far)."""
+    candidates are the first-pass estimate: a simulation is the dearest filler by far).
+    character, hand_wanted: the same for the hand candidate (see repair_gaps)."""
     arc = np.concatenate(([0.0], np.cumsum(rest_spacing)))
     out = np.empty((len(CANDIDATES), len(kk), 3))
     out[0] = fillers.linear(pos, kk, jj, a, b)
@@ -191,6 +223,12 @@ def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dyn
         out[PHYSICS[:, None], long_gap] = rope_dynamics.fill(pos, kk[long_gap], jj[long_gap], a[long_gap], b[long_gap],
                                                   dl[long_gap], dr[long_gap], rest_spacing, dynamics,
                                                   DYNAMICS_RATE_HZ, DYNAMICS_RELAXATIONS)
+    held = hand_samples(jj, b - a - 1, obs.shape[1], character)
+    if hand_wanted is not None:
+        held &= hand_wanted
+    out[HAND] = np.nan
+    if held.any():
+        out[HAND, held] = hand_fill.fill(pos, kk[held], jj[held], a[held], b[held], character)
     bad = ~np.isfinite(out).all(axis=2)
     bad[9:12] = False  # the structural ones are made next, from repaired candidates
     out = np.where(bad[:, :, None], out[FALLBACK][None], out)
@@ -202,15 +240,29 @@ def candidates(pos, obs, left, right, rest_spacing, kk, jj, a, b, seen=None, dyn
     return out
 
 
-def active_candidates(dynamics) -> np.ndarray:
-    """(C, B) bool: the candidates that really run on each gap length bucket (the physics ones need
-    `dynamics` and gaps of DYNAMICS_MIN_MISSING frames or more)."""
+def hand_samples(jj, n_missing, r, character) -> np.ndarray:
+    """(M,) bool: the gap samples the hand candidate runs on (rope-end traces of r, gaps of
+    HAND_MIN_MISSING frames or more, when the character's points are known)."""
+    if character is None:
+        return np.zeros(len(jj), bool)
+    return ((jj == 0) | (jj == r - 1)) & (n_missing >= HAND_MIN_MISSING)
+
+
+def active_candidates(dynamics, character=None, r: int = 1) -> np.ndarray:
+    """(C, r·B) bool: the candidates that really run on each (trace, gap length bucket) group
+    (trace·B + bucket): the physics ones need `dynamics` and gaps of DYNAMICS_MIN_MISSING frames or
+    more, the hand one `character`, a rope end and HAND_MIN_MISSING frames. The others' rows hold
+    copies of the fallback, which must not count twice."""
     n_buckets = len(BUCKET_EDGES) + 1
-    active = np.ones((len(CANDIDATES), n_buckets), bool)
+    bucket = np.tile(np.arange(n_buckets), r)
+    trace = np.repeat(np.arange(r), n_buckets)
+    active = np.ones((len(CANDIDATES), r * n_buckets), bool)
     if dynamics is None:
         active[PHYSICS] = False
     else:
-        active[np.ix_(PHYSICS, np.arange(n_buckets) < bucket_of(np.array([DYNAMICS_MIN_MISSING]))[0])] = False
+        active[np.ix_(PHYSICS, bucket < bucket_of(np.array([DYNAMICS_MIN_MISSING]))[0])] = False
+    shortest = np.concatenate(([1], BUCKET_EDGES))[bucket]  # HAND_MIN_MISSING is a bucket edge
+    active[HAND] = hand_samples(trace, shortest, r, character)
     return active
 
 
@@ -226,7 +278,8 @@ def bucket_of(n_missing: np.ndarray) -> np.ndarray:
     return np.searchsorted(BUCKET_EDGES, n_missing, side="right")
 
 
-def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: int = 0, dynamics=None):
+def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: int = 0, dynamics=None,
+                         character=None):
     """Steps 2-3 for every two-sided gap sample of pos (in place, invented samples only).
 
     Returns the (R·B, C) blend weights of group trace·B + bucket (B = len(BUCKET_EDGES) + 1; rows of
@@ -248,14 +301,15 @@ def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: i
     above = right[kk, jj].astype(np.int64) - jj - 1
     cum_obs = observed_counts(obs)
     weights = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing, group, a, n_missing,
-                                 below, above, n_buckets, seed, dynamics)
-    # the physics candidates are simulated only where the validation gave them a say
-    physics_wanted = (weights[:, PHYSICS].max(axis=1) > PHYSICS_MIN_WEIGHT)[group]
+                                 below, above, n_buckets, seed, dynamics, character)
+    # the dear candidates run only where the validation gave them a say
+    physics_wanted = (weights[:, PHYSICS].max(axis=1) > DEAR_MIN_WEIGHT)[group]
+    hand_wanted = (weights[:, HAND] > DEAR_MIN_WEIGHT)[group]
     step = max(1, REPAIR_CHUNK // max(1, r))
     for c0 in range(0, len(kk), step):  # chunks of samples: bounded memory on long takes
         c = slice(c0, c0 + step)
         cand = candidates(pos, obs, left, right, rest_spacing, kk[c], jj[c], a[c], b[c],
-                          cum_obs[b[c] + 1] - cum_obs[a[c]], dynamics, physics_wanted[c])
+                          cum_obs[b[c] + 1] - cum_obs[a[c]], dynamics, physics_wanted[c], character, hand_wanted[c])
         pos[kk[c], jj[c]] = np.einsum("cm,cmx->mx", weights[group[c]].T, cand).astype(np.float32)
     return weights
 
@@ -313,7 +367,7 @@ def _valid_starts(cum: np.ndarray, grid: np.ndarray, length: int, count: int, sp
 
 
 def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing, below, above, n_buckets,
-                       seed: int = 0, dynamics=None) -> np.ndarray:
+                       seed: int = 0, dynamics=None, character=None) -> np.ndarray:
     """(R·n_buckets, C) blend weights per (trace, bucket) group from artificial gaps (step 3).
 
     arrays_real = (prev, nxt, left, right, cum_obs) of the real observations (see repair_gaps and
@@ -361,6 +415,11 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
             vg.append(np.full(len(k), g, np.int64))
             lo, hi = max(0, j - int(np.median(below[sel]))), min(r - 1, j + int(np.median(above[sel])))
             for q in range(lo, hi + 1):
+                # first-pass estimates at the scored frames only. Known optimism: where a donor is
+                # itself hidden here (an end block, no fully seen trace on that side), the rope
+                # physics reads it at the other frames as observed. Estimating every frame was
+                # tried: the blend then gave the physics less weight, and real gaps got worse
+                # (whip, 1 marker x 30 frames: 16.4 -> 25.5 mm)
                 hk.append(k)
                 hj.append(np.full(len(k), q, np.int64))
                 hs.append(np.repeat(starts, len(offsets)))
@@ -370,17 +429,19 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
             continue
         vk, vj, va, vg, hk, hj, fk, fj, hs = (np.concatenate(x) for x in (vk, vj, va, vg, hk, hj, fk, fj, hs))
         err = _validation_errors(pos, obs, arrays_real, rest_spacing, length, (vk, vj, va), (hk, hj, hs), (fk, fj),
-                                 dynamics)
+                                 dynamics, character)
         for c in range(n_cand):
             sums[c] += np.bincount(vg, weights=err[c], minlength=n_groups)
         counts += np.bincount(vg, minlength=n_groups)
         length_of[np.unique(vg)] = len(offsets)
     if not counts.any():
         return weights
-    # pooled over traces, per bucket
-    bsum = sums.reshape(n_cand, r, n_buckets).sum(axis=1)  # (C, B)
+    # pooled per bucket over the traces where a candidate runs (the hand one only on the rope ends)
+    active = active_candidates(dynamics, character, r)  # (C, G)
+    bsum = (sums * active).reshape(n_cand, r, n_buckets).sum(axis=1)  # (C, B)
     bcnt = counts.reshape(r, n_buckets).sum(axis=0)  # (B,)
-    pooled = bsum / np.maximum(bcnt, 1)[None]
+    bcnt_active = (counts[None] * active).reshape(n_cand, r, n_buckets).sum(axis=1)  # (C, B)
+    pooled = bsum / np.maximum(bcnt_active, 1)
     gb = np.arange(n_groups) % n_buckets
     # shrink a trace's MSE towards the pooled one; weights in scored samples (POOL_WEIGHT gaps' worth)
     prior = POOL_WEIGHT * np.maximum(length_of, 1.0)
@@ -391,13 +452,14 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
     score = np.where((counts > 0)[None], score, pooled[:, gb])
     score = np.maximum(score, 1e-12)
     inv = score ** -BLEND_POWER
-    inv[~active_candidates(dynamics)[:, gb]] = 0.0  # not run: their rows are copies of the fallback
+    inv[~active] = 0.0  # not run: their rows are copies of the fallback
     w = (inv / inv.sum(axis=0, keepdims=True)).T  # (G, C)
     weights[usable] = w[usable]
     return weights
 
 
-def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hidden, hidden_all, dynamics=None):
+def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hidden, hidden_all, dynamics=None,
+                       character=None):
     """(C, Mv) squared error of every candidate on artificial gaps of `length` frames.
 
     targets = (vk, vj, va): the scored samples, their trace and the frame before their gap;
@@ -423,12 +485,14 @@ def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hid
         ha, hb = prev[hs - 1, hj].astype(np.int64), nxt[hs + length, hj].astype(np.int64)
         for _ in range(2):  # hidden samples get the first pass's estimates, as real missing ones have
             pos[hk, hj] = fillers.neighbours_motion(pos, obs_v, left, right, rest_spacing, hk, hj, ha, hb)
+        held_end_first_pass(pos, hk, hj, ha, hb, character)
         # observed frames in va..vb per trace: the real count less the artificial gap where a trace is hidden
         windows = np.unique(hs)
         hid = np.zeros((len(windows), obs.shape[1]), bool)
         hid[np.searchsorted(windows, hs), hj] = True
         seen = cum_obs[vb + 1] - cum_obs[va] - length * hid[np.searchsorted(windows, va + 1)]
-        cand = candidates(pos, obs_v, left, right, rest_spacing, vk, vj, va, vb, seen, dynamics)
+        cand = candidates(pos, obs_v, left, right, rest_spacing, vk, vj, va, vb, seen, dynamics,
+                          character=character)
     finally:
         pos[hk, hj] = saved_pos
         left[rows], right[rows] = saved_l, saved_r

@@ -1,4 +1,4 @@
-"""`track()`: selection -> init phase -> rope method -> gap repair -> character and noise."""
+"""`track()`: selection -> init phase -> rope method -> character and noise -> gap repair."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from .character import link_character
 from .default import track_default
 from .errors import Cancelled
 from .gap_repair import repair_gaps
+from .hand_fill import HAND_REACH_M, CharacterPoints
 from .init_phase import initialise, reorder_by_probe
 from .params import resolve
 from .rope_dynamics import RopeDynamics
@@ -61,18 +62,21 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     rest = init.rest_spacing.astype(np.float64)
     if res.method == "default":
         rest = refine_rest_spacing(arrays, rest)
-    if not res.online and res.method == "default":
-        t = time.perf_counter()
-        dynamics = RopeDynamics.for_capture(session.fps, session.metres_per_unit, session.up_index,
-                                            lowest_rope_height(arrays, session.up_index))
-        repair_gaps(arrays, rest, dynamics=dynamics)
-        timings["gap_repair"] = time.perf_counter() - t
-    report(0.8)
+    report(0.75)
+    # the character before gap repair: a rope end's gaps are filled from the hand that holds it
     t = time.perf_counter()
     tracklets.point_tracklet = None  # not needed any more: free it before the character stage
     point_track = link_character(session.points, session.offsets, tracklets, arrays.point_trace, res)
     timings["character"] = time.perf_counter() - t
     del tracklets
+    report(0.8)
+    if not res.online and res.method == "default":
+        t = time.perf_counter()
+        dynamics = RopeDynamics.for_capture(session.fps, session.metres_per_unit, session.up_index,
+                                            lowest_rope_height(arrays, session.up_index))
+        character = CharacterPoints(session.points, session.offsets, point_track, res.units(HAND_REACH_M))
+        repair_gaps(arrays, rest, dynamics=dynamics, character=character)
+        timings["gap_repair"] = time.perf_counter() - t
     report(1.0)
     timings["total"] = time.perf_counter() - t0
     used = res.as_dict()
