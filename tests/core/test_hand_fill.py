@@ -139,3 +139,16 @@ def test_the_first_pass_of_a_hidden_end_block_comes_from_the_hand():
     gr.held_end_first_pass(est, *short, character)
     assert (est[short[0], 0] == 0.0).all()
     gr.held_end_first_pass(est, kk, jj, a, b, None)  # no character: nothing to do
+
+
+def test_gaps_of_many_lengths_give_the_same_estimates_in_small_batches(monkeypatch):
+    markers, end = _turning_hand(f=1500)
+    pos = np.stack((end, end + [0.0, -150.0, 0.0]), axis=1)
+    character = _session_points([(markers[k], np.arange(3)) for k in range(len(end))])
+    rng = np.random.default_rng(5)
+    parts = [_gap(0, s, min(s + int(rng.integers(2, 300)), len(end) - 1)) for s in rng.integers(0, 1200, 60)]
+    kk, jj, a, b = (np.concatenate(x) for x in zip(*parts, strict=True))
+    whole = hand_fill.fill(pos, kk, jj, a, b, character)
+    monkeypatch.setattr(hand_fill, "BATCH_FRAMES", 600)  # a batch of one or two gaps
+    np.testing.assert_array_equal(hand_fill.fill(pos, kk, jj, a, b, character), whole)
+    np.testing.assert_allclose(whole, end[kk], atol=1e-3)

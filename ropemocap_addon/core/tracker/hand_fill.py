@@ -43,7 +43,9 @@ MAX_CHANGE = 0.1
 #: marker swings on the rope beyond the grip, so they change some centimetres even on the right hand
 REACH_WEIGHT = 0.25
 #: trajectory-at-frame queries answered at a time (each compares with every point of its frame)
-FIND_CHUNK = 1 << 15
+FIND_CHUNK = 1 << 14
+#: gap frames (gaps x the batch's longest) handled at once: the memory is this x MAX_DONORS x 3 floats
+BATCH_FRAMES = 1 << 15
 #: every triple of MAX_DONORS candidates, (T, 3)
 _TRIPLES = np.array(list(itertools.combinations(range(MAX_DONORS), 3)), np.int64)
 
@@ -113,6 +115,28 @@ def fill(pos, kk, jj, a, b, character: CharacterPoints) -> np.ndarray:
         return out
     gaps, sample_gap = np.unique(np.stack((jj, a, b), axis=1), axis=0, return_inverse=True)
     sample_gap = sample_gap.ravel()
+    by_sample = np.argsort(sample_gap, kind="stable")
+    first_sample = np.searchsorted(sample_gap[by_sample], np.arange(len(gaps) + 1))
+    span = gaps[:, 2] - gaps[:, 1] + 1
+    order = np.argsort(span, kind="stable")
+    start = 0
+    while start < len(order):  # batches of similar length: the donors' paths are padded to the longest
+        stop = start + 1
+        while stop < len(order) and (stop + 1 - start) * span[order[stop]] <= BATCH_FRAMES:
+            stop += 1
+        batch = order[start:stop]
+        s = np.concatenate([by_sample[first_sample[g]:first_sample[g + 1]] for g in batch])
+        local = np.full(len(gaps), -1)
+        local[batch] = np.arange(len(batch))
+        out[s] = _fill_gaps(pos, kk[s], local[sample_gap[s]], gaps[batch], character)
+        start = stop
+    return out
+
+
+def _fill_gaps(pos, kk, sample_gap, gaps, character) -> np.ndarray:
+    """(M, 3) :func:`fill` for samples kk (M,) of gaps (G, 3) = (trace, a, b), sample_gap (M,) the
+    row of each sample's gap."""
+    out = np.full((len(kk), 3), np.nan)
     gj, ga, gb = gaps.T
     donors, valid = _donors(pos, gj, ga, gb, character)  # (G, D) track ids, bool
     if not valid.any():
