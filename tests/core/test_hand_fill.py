@@ -152,3 +152,15 @@ def test_gaps_of_many_lengths_give_the_same_estimates_in_small_batches(monkeypat
     monkeypatch.setattr(hand_fill, "BATCH_FRAMES", 600)  # a batch of one or two gaps
     np.testing.assert_array_equal(hand_fill.fill(pos, kk, jj, a, b, character), whole)
     np.testing.assert_allclose(whole, end[kk], atol=1e-3)
+
+
+def test_a_point_carried_with_a_turning_chain_keeps_its_place_about_either_origin():
+    from ropemocap_addon.core.tracker.geometry import carry_with_frame
+
+    markers, end = _turning_hand(f=50)
+    for about_centroid in (False, True):
+        carried, ok = carry_with_frame(markers[:1], markers, end[:1], about_centroid)
+        assert ok.all()
+        np.testing.assert_allclose(carried, end, atol=1e-9)
+    straight = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]])
+    assert not carry_with_frame(straight, markers[:1], end[:1])[1].any()

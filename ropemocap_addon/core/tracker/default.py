@@ -68,7 +68,7 @@ import numpy as np
 from .api import INVENTED, OBSERVED
 from .assign import best_assign
 from .errors import Cancelled
-from .geometry import chain_frame, chain_frames_masked
+from .geometry import carry_with_frame
 from .state import RopeArrays
 
 #: frames handled at once while some trace is free (bounds the candidate arrays)
@@ -488,13 +488,9 @@ class DefaultPass:
             return None
         t = self.cur[chain]
         now = self.points[tl.order[tl.start[t][None, :] + frames[:, None] - tl.first[t][None, :]]].astype(np.float64)
-        then = a.pos[kp, chain].astype(np.float64)
-        m_then, ok_then = chain_frames_masked(then[None])
-        m_now, ok_now = chain_frames_masked(now)
-        if not ok_then[0] or not ok_now.all():
-            return None
-        rel = m_then[0] @ (a.pos[kp, j].astype(np.float64) - then[0])
-        return now[:, 0] + np.einsum("nij,i->nj", m_now, rel)
+        carried, ok = carry_with_frame(a.pos[kp, chain].astype(np.float64)[None], now,
+                                       a.pos[kp, j].astype(np.float64)[None])
+        return carried if ok.all() else None
 
     def _fill(self, k, step, n_ok, riding, pidx, pts, free, geom):
         """Write rows 0..n_ok-1 of a block: riding observed, free invented."""
@@ -698,14 +694,12 @@ class DefaultPass:
             if np.any(a.status[lk[i], chain] != OBSERVED):
                 continue
             cols = np.searchsorted(riding, chain)
-            then = a.pos[lk[i], chain].astype(np.float64)  # (3, 3)
-            now = riding_pts[:, cols].astype(np.float64)  # (n, 3, 3)
-            m_then = chain_frame(then[None])
-            m_now = chain_frame(now)
-            if m_then is None or m_now is None:
+            # the marker in the local frame at its last sight, carried to now
+            carried, ok = carry_with_frame(a.pos[lk[i], chain].astype(np.float64)[None],
+                                           riding_pts[:, cols].astype(np.float64), p_last[i][None])
+            if not ok.all():
                 continue
-            rel = m_then[0] @ (p_last[i] - then[0])  # the marker in the local frame at its last sight
-            struct[:, i] = now[:, 0] + np.einsum("nij,i->nj", m_now, rel)
+            struct[:, i] = carried
             growth[i] = END_LOCAL_GROWTH
 
     @staticmethod

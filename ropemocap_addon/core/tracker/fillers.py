@@ -188,6 +188,8 @@ def neighbours_motion(pos, obs, left, right, rest_spacing, kk, jj, a, b):
                 m_then, ok_then = chain_frames_masked(pos[e[:, None], c].astype(np.float64))
                 now = pos[kk[use][:, None], c].astype(np.float64)
                 m_now, ok_now = chain_frames_masked(now)
+                # geometry.carry_with_frame, except that the offset is taken in the positions' float32:
+                # in float64 it moves gap-repair results at rounding level
                 rel = np.einsum("nij,nj->ni", m_then, pos[e, jn] - pos[e, c[:, 0]])
                 local = now[:, 0] + np.einsum("nij,ni->nj", m_now, rel)
                 good = ok_then & ok_now

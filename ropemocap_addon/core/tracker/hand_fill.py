@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import chain_frames_masked
+from .geometry import carry_with_frame
 
 #: how far (m) from a rope end the markers of the hand holding it may be: a jump rope's handle is
 #: 12 cm long and its first marker half a spacing down the rope
@@ -115,19 +115,18 @@ def fill(pos, kk, jj, a, b, character: CharacterPoints) -> np.ndarray:
         return out
     gaps, sample_gap = np.unique(np.stack((jj, a, b), axis=1), axis=0, return_inverse=True)
     sample_gap = sample_gap.ravel()
-    by_sample = np.argsort(sample_gap, kind="stable")
-    first_sample = np.searchsorted(sample_gap[by_sample], np.arange(len(gaps) + 1))
     span = gaps[:, 2] - gaps[:, 1] + 1
     order = np.argsort(span, kind="stable")
+    local = np.full(len(gaps), -1)  # a gap's row in its batch
     start = 0
     while start < len(order):  # batches of similar length: the donors' paths are padded to the longest
         stop = start + 1
         while stop < len(order) and (stop + 1 - start) * span[order[stop]] <= BATCH_FRAMES:
             stop += 1
         batch = order[start:stop]
-        s = np.concatenate([by_sample[first_sample[g]:first_sample[g + 1]] for g in batch])
-        local = np.full(len(gaps), -1)
+        local[:] = -1
         local[batch] = np.arange(len(batch))
+        s = np.flatnonzero(local[sample_gap] >= 0)
         out[s] = _fill_gaps(pos, kk[s], local[sample_gap[s]], gaps[batch], character)
         start = stop
     return out
@@ -222,11 +221,8 @@ def _best_triple(at_a, at_b, end_a, end_b, usable, max_change):
 
 
 def _carry(p_from, p_to, point):
-    """(S, 3): point (S, 3) carried rigidly with the donor triangle from p_from to p_to (S, 3, 3)."""
-    frame_from, ok_from = chain_frames_masked(p_from)
-    frame_to, ok_to = chain_frames_masked(p_to)
-    c_from, c_to = p_from.mean(axis=1), p_to.mean(axis=1)
-    local = np.einsum("sij,sj->si", frame_from, point - c_from)
-    out = c_to + np.einsum("sji,sj->si", frame_to, local)
-    out[~(ok_from & ok_to)] = np.nan
+    """(S, 3): point (S, 3) carried rigidly with the donor triangle from p_from to p_to (S, 3, 3), NaN
+    where a triangle is degenerate."""
+    out, ok = carry_with_frame(p_from, p_to, point, about_centroid=True)
+    out[~ok] = np.nan
     return out
