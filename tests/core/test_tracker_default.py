@@ -369,3 +369,48 @@ def test_two_traces_claiming_together_keep_the_spacing_between_them():
     cost = np.array([[0.1, np.inf, np.inf], [np.inf, 0.4, 0.6]])
     got = pas._assign(np.array([4, 5]), np.array([3, 6]), np.arange(3), cost, pred)
     np.testing.assert_array_equal(got, [0, 2])
+
+
+def _anchor_geom(free, riding, riding_pos):
+    """The parts of DefaultPass._predict_rows' geom that _assign reads: each free trace's nearest riding
+    neighbour on each side (riding_pos (Rr, 3) at the frame)."""
+    at = np.searchsorted(riding, free)
+    has_l, has_r = at > 0, at < len(riding)
+    pl = riding_pos[np.clip(at - 1, 0, len(riding) - 1)][None]
+    pr = riding_pos[np.clip(at, 0, len(riding) - 1)][None]
+    return {"has_l": has_l, "has_r": has_r, "pl": pl, "pr": pr}
+
+
+def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
+    """A whip's end: traces 0-5 free a while, 6 on rides at x = 0.6 m. One point comes back 0.1 m from
+    trace 6, where marker 5 is; trace 5's gates refuse it (its prediction is too far off), trace 4's pass
+    it and its prediction is off too (70 mm, more than half a spacing), nearer the point than trace 5's.
+    The point is marker 5 by the rope's order from trace 6: trace 4 may not take it."""
+    free, riding = np.arange(6), np.arange(6, 10)
+    riding_pos = np.stack([np.arange(6, 10) * SPACING, np.zeros(4), np.zeros(4)], axis=1)
+    geom = _anchor_geom(free, riding, riding_pos)
+    pas = _bare_pass([[0.5, 0.0, 0.0]])
+    pred = np.zeros((6, 3))
+    pred[:, 0] = np.arange(6) * SPACING
+    pred[4] = [0.5, 0.07, 0.0]  # 70 mm from the point
+    pred[5] = [0.5, -0.09, 0.0]  # 90 mm: gated out
+    cost = np.full((6, 1), np.inf)
+    cost[4, 0] = 0.5
+    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    np.testing.assert_array_equal(got, np.full(6, -1))
+    # a prediction within half a spacing is trusted (a rope hanging folded has its markers near the anchor)
+    pred[4] = [0.5, 0.03, 0.0]
+    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, -1])
+    # ... and so is a point out of the next marker's reach from the anchor
+    pas = _bare_pass([[0.38, 0.0, 0.0]])
+    pred[4] = [0.38, 0.07, 0.0]
+    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, -1])
+    # ... and a claim when the trace next to the anchor gets a point of its own
+    pas = _bare_pass([[0.5, 0.0, 0.0], [0.51, -0.09, 0.0]])
+    pred[4] = [0.5, 0.07, 0.0]
+    cost = np.full((6, 2), np.inf)
+    cost[4, 0], cost[5, 1] = 0.5, 0.1
+    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, 1])

@@ -35,7 +35,9 @@ How a pass works (forward; the backward pass is the same with time reversed):
   frame with no riding trace between them must keep the rope's reach to each
   other, and a trace may not take a point twice as near a free neighbour's
   prediction (j ± 1, left without a point) as its own, which would shift the
-  identities along the rope (:meth:`DefaultPass._assign`).
+  identities along the rope; nor, with its prediction off by more than half a
+  spacing, a point within one spacing of its nearest riding neighbour while the
+  trace next to that neighbour is left without one (:meth:`DefaultPass._assign`).
 * Rope ends next to hand markers: when the end trace took a hand marker during
   an occlusion (or when the hand's and the end's fragments begin together), the
   true end comes back beside it; of the two, the one that keeps the rest spacing
@@ -89,6 +91,9 @@ FRESH_SECONDS = 0.25
 #: a trace does not take a point this many times nearer a free neighbour's prediction than its own
 #: (at 1 it also refused right claims where both predictions were poor: whip labelling fell to 99.92 %)
 STEAL_RATIO = 2.0
+#: a prediction nearer a point than this many rest spacings tells its marker from the next one
+#: (DefaultPass._next_to_anchor)
+ANCHOR_TRUST = 0.5
 
 
 class DefaultPass:
@@ -548,7 +553,7 @@ class DefaultPass:
                     ok, cost = self._gate(free, geom, cidx, np.zeros(len(cidx), dtype=np.int64))
             got = np.full(len(free), -1, dtype=np.int64)
             if len(cidx):
-                got = self._assign(free, riding, cidx, np.where(ok, cost, np.inf), geom["pred"][0])
+                got = self._assign(free, riding, cidx, np.where(ok, cost, np.inf), geom["pred"][0], geom)
             took = got >= 0
             if took.any():
                 fj = free[took]
@@ -565,7 +570,7 @@ class DefaultPass:
         self.cur[(self.cur >= 0) & (self.end == k)] = -1
 
     def _assign(self, free: np.ndarray, riding: np.ndarray, cidx: np.ndarray, cost: np.ndarray,
-                pred: np.ndarray) -> np.ndarray:
+                pred: np.ndarray, geom: dict | None = None) -> np.ndarray:
         """(Fr,) candidate column per free trace (-1 none) from the gated (Fr, P) cost (+inf = not allowed).
 
         The most traces possible get a point, at least total cost (:func:`.assign.best_assign`), and the
@@ -575,7 +580,10 @@ class DefaultPass:
         assignment solved again. And a trace may not take a point at less than half the distance from the
         prediction `pred` (Fr, 3) of a free neighbour (j ± 1) that gets no point here than from its own
         prediction: that is the neighbour's marker come back (its gates may still refuse it, e.g. its
-        radius is small), and taking it would shift the identities along the rope.
+        radius is small), and taking it would shift the identities along the rope. For the same
+        reason (geom: the frame's predictions, see :meth:`_predict_rows`) a trace with free traces
+        between it and its nearest riding neighbour may not take a point within one spacing's reach
+        of that neighbour while the trace next to the neighbour gets no point (:meth:`_next_to_anchor`).
         """
         cost = cost.copy()
         stretch, tol = self.res.stretch, self.tol
@@ -598,6 +606,8 @@ class DefaultPass:
                     if len(hit):
                         stolen = int(rows[hit[0]])
                         break
+                if stolen < 0 and geom is not None:
+                    stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
                 if stolen >= 0:
                     cost[stolen, got[stolen]] = np.inf
                     continue
@@ -617,6 +627,35 @@ class DefaultPass:
             r = ra if cost[ra, got[ra]] > cost[rb, got[rb]] else rb
             cost[r, got[r]] = np.inf
         return best_assign(cost)
+
+    def _next_to_anchor(self, free, riding, rows, got, p, d_own, geom) -> int:
+        """The row of a claim (rows (n,) of free traces that got points p (n, 3), squared distances
+        d_own (n,) from their predictions) two or more markers from its nearest riding neighbour on
+        some side (the anchor), of a point within reach of the anchor as the marker next to it would
+        be, while that marker's trace (free, as everything between) gets no point, and with its
+        prediction more than ANCHOR_TRUST spacings off; -1 when none. When many end markers were
+        hidden a while (a whip's lash), every prediction is off by more than a spacing and the radius
+        gates alone let a trace take its neighbour's marker. A prediction that near is trusted: a
+        rope hanging folded (a U from a hook) has its markers within a spacing of the anchor."""
+        at = np.searchsorted(riding, free[rows])
+        j = free[rows]
+        reach_of = (1.0 + self.res.stretch)
+        for side, has, anchor_at in ((-1, geom["has_l"], geom["pl"][0]), (1, geom["has_r"], geom["pr"][0])):
+            ok = has[rows]
+            if not ok.any() or len(riding) == 0:
+                continue
+            n = riding[np.clip(at - 1 if side < 0 else at, 0, len(riding) - 1)]  # the anchor
+            q = n - side  # the marker next to it, on j's side
+            ok &= np.abs(n - j) >= 2
+            q_row = np.clip(np.searchsorted(free, q), 0, len(free) - 1)
+            ok &= (free[q_row] == q) & (got[q_row] < 0)
+            d = np.sqrt(np.sum((p - anchor_at[rows]) ** 2, axis=1))
+            spacing = np.abs(self.arc[n] - self.arc[q])
+            ok &= (d <= spacing * reach_of + self.tol) & (d_own > (ANCHOR_TRUST * spacing) ** 2)
+            hit = np.flatnonzero(ok)
+            if len(hit):
+                return int(rows[hit[0]])
+        return -1
 
     def _predict_rows(self, frames: np.ndarray, free: np.ndarray, riding: np.ndarray, riding_pts: np.ndarray,
                       lk: np.ndarray | None = None):
