@@ -1,5 +1,8 @@
 """Character and noise: link every point the rope did not take into character trajectories.
 
+Offline, before that, :func:`rope_claims_on_character` finds the body markers a rope trace rode
+(the same joins, run over the rope's pieces too); the pipeline lets them go.
+
 1. *Pieces*: the tracklets (fragment IDs or our frame links) cut wherever the
    rope took a point, so a piece is a run of consecutive frames of one marker.
 2. *Joins*: a piece ending at frame e is joined to a piece starting at frame
@@ -75,27 +78,8 @@ def link_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarra
     v_first = np.zeros_like(x_first)
     v_last[long] = x_last[long] - points[order[p_end[long] - 1]]
     v_first[long] = points[order[p_start[long] + 1]] - x_first[long]
-    # candidate joins: b starts within (e, e + G] of a's end
-    by_start = np.argsort(f_first, kind="stable")
-    fs_sorted = f_first[by_start]
-    g_max = res.char_gap_frames
-    lo = np.searchsorted(fs_sorted, f_last + 1, side="left")
-    hi = np.searchsorted(fs_sorted, f_last + g_max, side="right")
-    cnt = hi - lo
-    a_idx = np.repeat(np.arange(n_pieces), cnt)
-    if len(a_idx):
-        within = np.arange(len(a_idx)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        b_idx = by_start[np.repeat(lo, cnt) + within]
-        gap = (f_first[b_idx] - f_last[a_idx]).astype(np.float64)
-        fwd = x_last[a_idx] + v_last[a_idx] * gap[:, None] - x_first[b_idx]
-        bwd = x_first[b_idx] - v_first[b_idx] * gap[:, None] - x_last[a_idx]
-        err = 0.5 * (np.sqrt((fwd * fwd).sum(axis=1)) + np.sqrt((bwd * bwd).sum(axis=1)))
-        dt = gap / res.fps
-        radius = res.units(res.spacing_tol_m + 0.5 * res.char_accel_m * dt * dt)
-        ok = err <= radius
-        succ = _greedy_pairs(a_idx[ok], b_idx[ok], err[ok] / radius[ok], n_pieces, n_pieces)
-    else:
-        succ = np.full(n_pieces, -1, dtype=np.int64)
+    a_idx, b_idx, _, rel = _joins((f_last, x_last, v_last), (f_first, x_first, v_first), res)
+    succ = _greedy_pairs(a_idx, b_idx, rel, n_pieces, n_pieces)
     # chain heads by pointer jumping on predecessors
     pred = np.full(n_pieces, -1, dtype=np.int64)
     has = succ >= 0
@@ -135,6 +119,101 @@ def link_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarra
         m = pid >= 0
         point_track[order[a:a + CHUNK][m]] = piece_id[pid[m]]
     return point_track
+
+
+def _joins(ends, starts, res):
+    """Candidate joins of piece ends to piece starts: b starts within (e, e + char_gap_frames] of a's
+    end e, within tol + ½·a_max·(gap time)² of a's constant-velocity extrapolation (and back from b's).
+    ends = (frame (A,), position (A, 3), velocity per frame (A, 3)) of the pieces' last points, starts
+    the same (B,) of first points. Returns (a (J,), b (J,), error (J,), error / radius (J,) <= 1)."""
+    f_last, x_last, v_last = ends
+    f_first, x_first, v_first = starts
+    by_start = np.argsort(f_first, kind="stable")
+    fs_sorted = f_first[by_start]
+    lo = np.searchsorted(fs_sorted, f_last + 1, side="left")
+    hi = np.searchsorted(fs_sorted, f_last + res.char_gap_frames, side="right")
+    cnt = hi - lo
+    a_idx = np.repeat(np.arange(len(f_last)), cnt)
+    if len(a_idx) == 0:
+        return a_idx, a_idx, np.zeros(0), np.zeros(0)
+    within = np.arange(len(a_idx)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    b_idx = by_start[np.repeat(lo, cnt) + within]
+    gap = (f_first[b_idx] - f_last[a_idx]).astype(np.float64)
+    fwd = x_last[a_idx] + v_last[a_idx] * gap[:, None] - x_first[b_idx]
+    bwd = x_first[b_idx] - v_first[b_idx] * gap[:, None] - x_last[a_idx]
+    err = 0.5 * (np.sqrt((fwd * fwd).sum(axis=1)) + np.sqrt((bwd * bwd).sum(axis=1)))
+    dt = gap / res.fps
+    radius = res.units(res.spacing_tol_m + 0.5 * res.char_accel_m * dt * dt)
+    ok = err <= radius
+    return a_idx[ok], b_idx[ok], err[ok], err[ok] / radius[ok]
+
+
+def _pieces(points, offsets, tracklets: Tracklets, label_sorted: np.ndarray, every: np.ndarray):
+    """Runs of one label within a tracklet (label_sorted (N,) per position in tracklets.order), of the
+    positions where `every` (N,) bool is true -> (first (P,), last (P,) positions in order; frames
+    (P,), (P,); positions and end velocities per frame (P, 3) at the first and the last point)."""
+    n = len(label_sorted)
+    order = tracklets.order
+    boundary = np.zeros(n + 1, dtype=bool)
+    boundary[tracklets.start] = True
+    boundary[n] = True
+    boundary[1:n] |= label_sorted[1:] != label_sorted[:-1]
+    p_first = np.flatnonzero(boundary[:n] & every)
+    p_last = np.flatnonzero(boundary[1:] & every)
+    first_pt, last_pt = order[p_first], order[p_last]
+    f_first, f_last = _frame_of(offsets, first_pt), _frame_of(offsets, last_pt)
+    x_first, x_last = points[first_pt].astype(np.float64), points[last_pt].astype(np.float64)
+    long = f_last > f_first
+    v_first, v_last = np.zeros_like(x_first), np.zeros_like(x_last)
+    v_first[long] = points[order[p_first[long] + 1]] - x_first[long]
+    v_last[long] = x_last[long] - points[order[p_last[long] - 1]]
+    return p_first, p_last, f_first, f_last, (x_first, v_first), (x_last, v_last)
+
+
+def rope_claims_on_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarray, observed: np.ndarray,
+                             res) -> np.ndarray:
+    """(N,) bool: the rope-claimed points that are a character marker's. observed: (F, R) bool, the
+    rope's observed samples.
+
+    Every run of one label (a trace, or none) within a tracklet is a piece; pieces join as
+    :func:`link_character` joins the character's, whatever their label, one to one. A rope piece
+    joined on both sides (the piece before it, the piece after it) to pieces the rope did not take
+    is a character marker's: the marker was seen before the claim and is seen after it, off the rope. (A
+    rope trace riding through a long occlusion of its marker can pass a body marker that keeps the
+    rope's spacing to the neighbours, a swing past the chest, which no per-frame test tells from
+    the rope; their histories do. A held rope end beside its hand's markers keeps its own pieces'
+    joins, which are the better ones.) Both must be a real marker's, seen res.noise_frames or more:
+    a short-lived ghost beside the rope can join a rope piece as well as its own marker does. Only a claim made and left while its trace was invented
+    counts: one that follows the trace's own last sample is its marker's next fragment (a rope end
+    flickering beside its hand, whose one-frame pieces join badly)."""
+    n = len(points)
+    order = tracklets.order
+    label = np.empty(n, dtype=np.int32)
+    for a in range(0, n, CHUNK):
+        label[a:a + CHUNK] = point_trace[order[a:a + CHUNK]]
+    out = np.zeros(n, dtype=bool)
+    p_first, p_last, f_first, f_last, at_start, at_end = _pieces(points, offsets, tracklets, label,
+                                                                 np.ones(n, dtype=bool))
+    is_rope = label[p_first] >= 0
+    if not is_rope.any() or is_rope.all():
+        return out
+    a_idx, b_idx, err, _ = _joins((f_last, *at_end), (f_first, *at_start), res)
+    # one to one, the nearest first (not the nearest relative to the join radius, which grows with the
+    # gap: that would prefer joining around a piece to joining through it)
+    succ = _greedy_pairs(a_idx, b_idx, err, len(p_first), len(p_first))
+    pred = np.full(len(p_first), -1, dtype=np.int64)
+    pred[succ[succ >= 0]] = np.flatnonzero(succ >= 0)
+    both = is_rope & (pred >= 0) & (succ >= 0)
+    # ... both a real marker's: a ghost lives a few frames, and one beside the rope joins it as well
+    seen_long = ~is_rope & (f_last - f_first + 1 >= res.noise_frames)
+    both &= seen_long[np.maximum(pred, 0)] & seen_long[np.maximum(succ, 0)]
+    trace = np.maximum(label[p_first], 0)
+    n_frames = observed.shape[0]
+    both &= (f_first == 0) | ~observed[np.maximum(f_first - 1, 0), trace]
+    both &= (f_last == n_frames - 1) | ~observed[np.minimum(f_last + 1, n_frames - 1), trace]
+    for p in np.flatnonzero(both).tolist():
+        out[order[p_first[p]:p_last[p] + 1]] = True
+    return out
 
 
 def _frame_of(offsets: np.ndarray, idx: np.ndarray) -> np.ndarray:

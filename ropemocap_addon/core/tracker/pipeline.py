@@ -1,4 +1,5 @@
-"""`track()`: selection -> init phase -> rope method -> character and noise -> gap repair."""
+"""`track()`: selection -> init phase -> rope method -> (offline) body markers the rope rode let go ->
+character and noise -> (offline) gap repair."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import time
 import numpy as np
 
 from .api import OBSERVED, RopeSelection, TrackParams, TrackResult
-from .character import link_character
+from .character import link_character, rope_claims_on_character
 from .default import track_default
 from .errors import Cancelled
 from .gap_repair import repair_gaps
@@ -58,6 +59,13 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     else:
         track_default(session, tracklets, init, res, arrays, k0, progress)
     timings["rope"] = time.perf_counter() - t
+    if res.method == "default" and not res.online:
+        # offline, a claim's whole history is known: a body marker the rope rode through an occlusion
+        t = time.perf_counter()
+        on_character = rope_claims_on_character(session.points, session.offsets, tracklets, arrays.point_trace,
+                                                arrays.status == OBSERVED, res)
+        arrays.release_points(np.flatnonzero(on_character), session.offsets)
+        timings["character_claims"] = time.perf_counter() - t
     report(0.7)
     rest = init.rest_spacing.astype(np.float64)
     if res.method == "default":

@@ -41,6 +41,17 @@ class RopeArrays:
         self.status[k, traces] = INVENTED
         self.pidx[k, traces] = -1
 
+    def release_points(self, point_indices: np.ndarray, offsets: np.ndarray):
+        """The traces that took point_indices (M,) let them go: those samples become invented (their
+        positions kept until something re-estimates them). offsets: (F+1,) the session's."""
+        if len(point_indices) == 0:
+            return
+        k = np.searchsorted(offsets, point_indices, side="right") - 1
+        traces = self.point_trace[point_indices]
+        self.status[k, traces] = INVENTED
+        self.pidx[k, traces] = -1
+        self.point_trace[point_indices] = -1
+
     def hold_outside(self, k_first: int, k_last: int):
         """Frames outside k_first..k_last get the nearest processed frame's positions, invented
         (used by the online/thesis methods for the frames before the init frame)."""
