@@ -344,6 +344,7 @@ def _bare_pass(points, n_traces=10):
     pas.arc = np.arange(n_traces) * SPACING
     pas.res = SimpleNamespace(stretch=0.1)
     pas.tol = 0.01
+    pas.gamma = 0.03
     return pas
 
 
@@ -361,6 +362,32 @@ def test_a_trace_does_not_take_its_free_neighbours_marker():
     np.testing.assert_array_equal(got, [0, -1])
 
 
+def test_a_trace_does_not_take_the_marker_its_neighbour_predicts_to_serve_both():
+    """A hanging rope's tip (hook pick-up): traces 8 and 9 free. The tip's point back sits 5 mm from trace
+    9's prediction and 60 mm from trace 8's; marker 8's point is 22 mm from trace 9's prediction and out of
+    trace 8's gates. Serving both traces would swap them (8 <- the tip, 9 <- marker 8): trace 9, seen at
+    the frame before, takes its own point and trace 8 waits. When trace 9 was missing a while, or its
+    prediction is not on the point (further than γ), which is which is not known that well, and both
+    are served."""
+    free, riding = np.array([8, 9]), np.array([7])
+    geom = _anchor_geom(free, riding, np.array([[0.7, 0.0, 0.0]]))
+    geom["radius"] = np.array([[0.09, 0.03]])  # trace 9 seen at the frame before: its radius is γ
+    pas = _bare_pass([[0.905, 0.0, 0.0], [0.9, 0.022, 0.0]])
+    pred = np.array([[0.86, -0.04, 0.0], [0.9, 0.0, 0.0]])
+    cost = np.array([[1.0, np.inf], [0.3, 0.5]])
+    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    np.testing.assert_array_equal(got, [-1, 0])
+    # trace 9 missing for a while: a prediction that lands on a point may do so by chance
+    geom["radius"] = np.array([[0.09, 0.06]])
+    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    np.testing.assert_array_equal(got, [0, 1])
+    geom["radius"] = np.array([[0.09, 0.03]])
+    pas = _bare_pass([[0.97, 0.0, 0.0], [0.9, 0.022, 0.0]])  # the tip's point 70 mm from trace 9's prediction
+    pred = np.array([[0.97, -0.2, 0.0], [0.9, 0.0, 0.0]])
+    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    np.testing.assert_array_equal(got, [0, 1])
+
+
 def test_two_traces_claiming_together_keep_the_spacing_between_them():
     """Traces 4 and 5 free with no riding trace between them; the cheapest points are 0.3 m apart (rope
     between them 0.1 m): the dearer claim is dropped, the nearer point taken instead."""
@@ -373,12 +400,12 @@ def test_two_traces_claiming_together_keep_the_spacing_between_them():
 
 def _anchor_geom(free, riding, riding_pos):
     """The parts of DefaultPass._predict_rows' geom that _assign reads: each free trace's nearest riding
-    neighbour on each side (riding_pos (Rr, 3) at the frame)."""
+    neighbour on each side (riding_pos (Rr, 3) at the frame), and search radii of a gap of a few frames."""
     at = np.searchsorted(riding, free)
     has_l, has_r = at > 0, at < len(riding)
     pl = riding_pos[np.clip(at - 1, 0, len(riding) - 1)][None]
     pr = riding_pos[np.clip(at, 0, len(riding) - 1)][None]
-    return {"has_l": has_l, "has_r": has_r, "pl": pl, "pr": pr}
+    return {"has_l": has_l, "has_r": has_r, "pl": pl, "pr": pr, "radius": np.full((1, len(free)), 0.09)}
 
 
 def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():

@@ -580,37 +580,45 @@ class DefaultPass:
         assignment solved again. And a trace may not take a point at less than half the distance from the
         prediction `pred` (Fr, 3) of a free neighbour (j ± 1) that gets no point here than from its own
         prediction: that is the neighbour's marker come back (its gates may still refuse it, e.g. its
-        radius is small), and taking it would shift the identities along the rope. For the same
+        radius is small), and taking it would shift the identities along the rope. The same holds when
+        the neighbour gets another point but could take this one and, seen at the frame before,
+        predicts it within γ: serving both would swap them. For the same
         reason (geom: the frame's predictions, see :meth:`_predict_rows`) a trace with free traces
         between it and its nearest riding neighbour may not take a point within one spacing's reach
         of that neighbour while the trace next to the neighbour gets no point (:meth:`_next_to_anchor`).
         """
         cost = cost.copy()
+        allowed = np.isfinite(cost)
+        # a prediction from the frame before (its search radius is still γ): one that lands on a point
+        # is that point's marker; after a longer gap one may land on another marker by chance
+        fresh = (geom["radius"][0] <= self.gamma * (1.0 + 1e-9)) if geom is not None else np.zeros(len(free), bool)
         stretch, tol = self.res.stretch, self.tol
         for _ in range(2 * len(free)):
             got = best_assign(cost)
             rows = np.flatnonzero(got >= 0)  # in rope order (free is sorted)
             if len(rows) == 0:
                 return got
-            if len(rows) < len(free):
-                p = np.take(self.points, cidx[got[rows]], axis=0).astype(np.float64)  # (n, 3)
-                d_own = np.sum((p - pred[rows]) ** 2, axis=1)
-                stolen = -1
-                for side in (-1, 1):
-                    nb = rows + side  # the free neighbour's row, when it is trace j ± 1 and gets nothing
-                    valid = (nb >= 0) & (nb < len(free))
-                    nbc = np.clip(nb, 0, len(free) - 1)
-                    valid &= (free[nbc] == free[rows] + side) & (got[nbc] < 0)
-                    d_nb = np.sum((p - pred[nbc]) ** 2, axis=1)
-                    hit = np.flatnonzero(valid & (STEAL_RATIO ** 2 * d_nb < d_own))  # squared distances
-                    if len(hit):
-                        stolen = int(rows[hit[0]])
-                        break
-                if stolen < 0 and geom is not None:
-                    stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
-                if stolen >= 0:
-                    cost[stolen, got[stolen]] = np.inf
-                    continue
+            p = np.take(self.points, cidx[got[rows]], axis=0).astype(np.float64)  # (n, 3)
+            d_own = np.sum((p - pred[rows]) ** 2, axis=1)
+            stolen = -1
+            for side in (-1, 1):
+                # the free neighbour's row, when it is trace j ± 1 and gets nothing, or could take this
+                # point and its fresh prediction is on it (within γ)
+                nb = rows + side
+                valid = (nb >= 0) & (nb < len(free))
+                nbc = np.clip(nb, 0, len(free) - 1)
+                d_nb = np.sum((p - pred[nbc]) ** 2, axis=1)
+                valid &= (free[nbc] == free[rows] + side) & (
+                    (got[nbc] < 0) | (allowed[nbc, got[rows]] & fresh[nbc] & (d_nb <= self.gamma ** 2)))
+                hit = np.flatnonzero(valid & (STEAL_RATIO ** 2 * d_nb < d_own))  # squared distances
+                if len(hit):
+                    stolen = int(rows[hit[0]])
+                    break
+            if stolen < 0 and geom is not None:
+                stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
+            if stolen >= 0:
+                cost[stolen, got[stolen]] = np.inf
+                continue
             if len(rows) < 2:
                 return got
             js = free[rows]
