@@ -598,27 +598,28 @@ class DefaultPass:
             rows = np.flatnonzero(got >= 0)  # in rope order (free is sorted)
             if len(rows) == 0:
                 return got
-            p = np.take(self.points, cidx[got[rows]], axis=0).astype(np.float64)  # (n, 3)
-            d_own = np.sum((p - pred[rows]) ** 2, axis=1)
-            stolen = -1
-            for side in (-1, 1):
-                # the free neighbour's row, when it is trace j ± 1 and gets nothing, or could take this
-                # point and its fresh prediction is on it (within γ)
-                nb = rows + side
-                valid = (nb >= 0) & (nb < len(free))
-                nbc = np.clip(nb, 0, len(free) - 1)
-                d_nb = np.sum((p - pred[nbc]) ** 2, axis=1)
-                valid &= (free[nbc] == free[rows] + side) & (
-                    (got[nbc] < 0) | (allowed[nbc, got[rows]] & fresh[nbc] & (d_nb <= self.gamma ** 2)))
-                hit = np.flatnonzero(valid & (STEAL_RATIO ** 2 * d_nb < d_own))  # squared distances
-                if len(hit):
-                    stolen = int(rows[hit[0]])
-                    break
-            if stolen < 0 and geom is not None:
-                stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
-            if stolen >= 0:
-                cost[stolen, got[stolen]] = np.inf
-                continue
+            if len(rows) < len(free) or fresh.any():  # else nobody's marker can be taken
+                p = np.take(self.points, cidx[got[rows]], axis=0).astype(np.float64)  # (n, 3)
+                d_own = np.sum((p - pred[rows]) ** 2, axis=1)
+                stolen = -1
+                for side in (-1, 1):
+                    # the free neighbour's row, when it is trace j ± 1 and gets nothing, or could take this
+                    # point and its fresh prediction is on it (within γ)
+                    nb = rows + side
+                    valid = (nb >= 0) & (nb < len(free))
+                    nbc = np.clip(nb, 0, len(free) - 1)
+                    d_nb = np.sum((p - pred[nbc]) ** 2, axis=1)
+                    valid &= (free[nbc] == free[rows] + side) & (
+                        (got[nbc] < 0) | (allowed[nbc, got[rows]] & fresh[nbc] & (d_nb <= self.gamma ** 2)))
+                    hit = np.flatnonzero(valid & (STEAL_RATIO ** 2 * d_nb < d_own))  # squared distances
+                    if len(hit):
+                        stolen = int(rows[hit[0]])
+                        break
+                if stolen < 0 and geom is not None:
+                    stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
+                if stolen >= 0:
+                    cost[stolen, got[stolen]] = np.inf
+                    continue
             if len(rows) < 2:
                 return got
             js = free[rows]
@@ -645,12 +646,14 @@ class DefaultPass:
         hidden a while (a whip's lash), every prediction is off by more than a spacing and the radius
         gates alone let a trace take its neighbour's marker. A prediction that near is trusted: a
         rope hanging folded (a U from a hook) has its markers within a spacing of the anchor."""
+        if len(free) < 2 or len(riding) == 0:  # a trace two markers from its anchor has a free one between
+            return -1
         at = np.searchsorted(riding, free[rows])
         j = free[rows]
         reach_of = (1.0 + self.res.stretch)
         for side, has, anchor_at in ((-1, geom["has_l"], geom["pl"][0]), (1, geom["has_r"], geom["pr"][0])):
             ok = has[rows]
-            if not ok.any() or len(riding) == 0:
+            if not ok.any():
                 continue
             n = riding[np.clip(at - 1 if side < 0 else at, 0, len(riding) - 1)]  # the anchor
             q = n - side  # the marker next to it, on j's side
