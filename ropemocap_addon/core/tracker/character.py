@@ -176,16 +176,19 @@ def rope_claims_on_character(points, offsets, tracklets: Tracklets, point_trace:
     rope's observed samples.
 
     Every run of one label (a trace, or none) within a tracklet is a piece; pieces join as
-    :func:`link_character` joins the character's, whatever their label, one to one. A rope piece
-    joined on both sides (the piece before it, the piece after it) to pieces the rope did not take
-    is a character marker's: the marker was seen before the claim and is seen after it, off the rope. (A
-    rope trace riding through a long occlusion of its marker can pass a body marker that keeps the
-    rope's spacing to the neighbours, a swing past the chest, which no per-frame test tells from
-    the rope; their histories do. A held rope end beside its hand's markers keeps its own pieces'
-    joins, which are the better ones.) Both must be a real marker's, seen res.noise_frames or more:
-    a short-lived ghost beside the rope can join a rope piece as well as its own marker does. Only a claim made and left while its trace was invented
-    counts: one that follows the trace's own last sample is its marker's next fragment (a rope end
-    flickering beside its hand, whose one-frame pieces join badly)."""
+    :func:`link_character` joins the character's, whatever their label, one to one, the nearest
+    first. A rope piece joined on both sides (the piece before it, the piece after it) to pieces the
+    rope did not take is a character marker's: the marker was seen before the claim and is seen
+    after it, off the rope. (A rope trace riding through a long occlusion of its marker can pass a
+    body marker that keeps the rope's spacing to the neighbours, a swing past the chest, which no
+    per-frame test tells from the rope; their histories do. A held rope end beside its hand's
+    markers keeps its own pieces' joins, which are the better ones.)
+
+    Both pieces must be a real marker's, seen res.noise_frames or more: a short-lived ghost beside
+    the rope can join a rope piece as well as its own marker does. And only a claim made and left
+    while its trace was invented counts: one that follows the trace's own last sample is its
+    marker's next fragment (a rope end flickering beside its hand, whose one-frame pieces join
+    badly)."""
     n = len(points)
     order = tracklets.order
     label = np.empty(n, dtype=np.int32)
