@@ -84,3 +84,29 @@ def test_claims_that_are_the_ropes_own_are_kept():
     session, _ = _take({"C2": (21, 38, BODY), "C3": (40, 59, BODY), "R1": (0, 9, ROPE)})
     flagged, *_ = _claims(session, ["R1", "C2"], np.r_[0:10, 21:39])
     assert not flagged.any()
+
+
+
+def test_ribbon_swing_body_marker_ridden_in_a_held_back_gap_is_let_go():
+    """The sample session where this was found: markers 6-7 of the ribbon held back 100 frames from frame
+    580; the trace of marker 6 takes the chest marker passing where marker 6 would be, 57 frames. Offline
+    the tracker lets it go (a note says so); nothing the rope keeps is a body point."""
+    from ropemocap_addon.core.bench import accuracy, gaps, labelling
+    from ropemocap_addon.core.bench.gaps import Gap
+    from ropemocap_addon.core.tracker import RopeSelection, track
+
+    session, truth = accuracy.load_sample(accuracy.find_sessions(["ribbon_swing"])[0])
+    table = gaps.rope_point_table(session.point_frame_index, truth.point_kind, truth.point_marker,
+                                  truth.point_merged, session.n_frames, truth.rope.shape[1], alone=True)
+    start = int(np.searchsorted(session.frame_numbers, 580))
+    gapped, keep = gaps.hold_back(session, table, [Gap(first_marker=6, n_markers=2, start=start, length=100)])
+    result = track(gapped, RopeSelection(kind="ids", names=list(truth.rope_names_at_idle)), int(truth.idle_frame),
+                   TrackParams(method="default", online=False))
+    kind = truth.point_kind[keep]
+    assert any("let go of" in note for note in result.notes)
+    assert not ((result.point_trace >= 0) & (kind != 0)).any()
+    # ... and the gap is repaired near the truth rather than along the chest marker
+    _, marker_trace = labelling.match_traces(result.point_trace, kind, truth.point_marker[keep], result.n_traces,
+                                             truth.rope.shape[1])
+    err = np.linalg.norm(result.rope[start:start + 100, marker_trace[6]] - truth.rope[start:start + 100, 6], axis=1)
+    assert err.max() * session.metres_per_unit < 0.5

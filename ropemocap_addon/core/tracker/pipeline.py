@@ -64,7 +64,11 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         t = time.perf_counter()
         on_character = rope_claims_on_character(session.points, session.offsets, tracklets, arrays.point_trace,
                                                 arrays.status == OBSERVED, res)
-        arrays.release_points(np.flatnonzero(on_character), session.offsets)
+        released = np.flatnonzero(on_character)
+        arrays.release_points(released, session.offsets)
+        if len(released):
+            notes.append(f"character: let go of {len(released)} sample(s) of body markers the rope had ridden while "
+                         "its own marker was hidden (now character points; the rope there is gap-repaired)")
         timings["character_claims"] = time.perf_counter() - t
     report(0.7)
     rest = init.rest_spacing.astype(np.float64)
