@@ -48,16 +48,10 @@ def link_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarra
         is_rope_sorted[a:a + CHUNK] = point_trace[order[a:a + CHUNK]] >= 0
     # a piece starts at a tracklet start or after a rope point, and ends before a rope point or
     # a tracklet start (or at the end)
-    boundary = np.zeros(n + 1, dtype=bool)
-    boundary[tracklets.start] = True
-    boundary[n] = True
-    boundary[1:n] |= is_rope_sorted[:-1]
-    starts = ~is_rope_sorted & boundary[:n]
-    p_start = np.flatnonzero(starts)  # (P,) into order
-    boundary[:n] |= is_rope_sorted
-    ends = ~is_rope_sorted & boundary[1:]
-    p_end = np.flatnonzero(ends)
-    del boundary, ends
+    p_start, p_end, f_first, f_last, (x_first, v_first), (x_last, v_last) = _pieces(
+        points, offsets, tracklets, is_rope_sorted, ~is_rope_sorted)
+    starts = np.zeros(n, dtype=bool)
+    starts[p_start] = True
     piece_sorted = np.cumsum(starts, dtype=np.int32)
     piece_sorted -= 1
     del starts
@@ -66,18 +60,8 @@ def link_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarra
     point_track = np.full(n, -2, dtype=np.int32)
     if n_pieces == 0:
         return point_track
-    first_pt, last_pt = order[p_start], order[p_end]
-    f_first = _frame_of(offsets, first_pt)
-    f_last = _frame_of(offsets, last_pt)
+    first_pt = order[p_start]
     length = f_last - f_first + 1
-    x_first = points[first_pt].astype(np.float64)
-    x_last = points[last_pt].astype(np.float64)
-    # end velocities (per frame) from the two last / first points of a piece
-    long = length >= 2
-    v_last = np.zeros_like(x_last)
-    v_first = np.zeros_like(x_first)
-    v_last[long] = x_last[long] - points[order[p_end[long] - 1]]
-    v_first[long] = points[order[p_start[long] + 1]] - x_first[long]
     a_idx, b_idx, _, rel = _joins((f_last, x_last, v_last), (f_first, x_first, v_first), res)
     succ = _greedy_pairs(a_idx, b_idx, rel, n_pieces, n_pieces)
     # chain heads by pointer jumping on predecessors

@@ -582,10 +582,10 @@ class DefaultPass:
         prediction: that is the neighbour's marker come back (its gates may still refuse it, e.g. its
         radius is small), and taking it would shift the identities along the rope. The same holds when
         the neighbour gets another point but could take this one and, seen at the frame before,
-        predicts it within γ: serving both would swap them. For the same
-        reason (geom: the frame's predictions, see :meth:`_predict_rows`) a trace with free traces
-        between it and its nearest riding neighbour may not take a point within one spacing's reach
-        of that neighbour while the trace next to the neighbour gets no point (:meth:`_next_to_anchor`).
+        predicts it within γ: serving both would swap them. For the same reason (geom: the frame's
+        predictions, see :meth:`_predict_rows`) a trace with free traces between it and its nearest
+        riding neighbour may not take a point within one spacing's reach of that neighbour while the
+        trace next to the neighbour gets no point (:meth:`_next_to_anchor`).
         """
         cost = cost.copy()
         allowed = np.isfinite(cost)
