@@ -128,6 +128,44 @@ def test_self_validation_picks_the_filler_that_suits_the_motion(kind, best):
     assert err < 0.25 * worst_other
 
 
+def _swing_then_rest(seed, f=1200, r=6, jitter=0.5):
+    """(truth, capture) (F, R, 3): every trace on its own fast sinusoid (8 mm a frame) for the first half of
+    the take, then the rope at rest; the capture has `jitter` mm of noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(f, dtype=np.float64)[:, None, None]
+    phase = rng.uniform(0, 2 * np.pi, size=(1, r, 3))
+    base = np.array([[100.0 * j, 0.0, 0.0] for j in range(r)])[None]
+    truth = base + 200.0 * np.sin(2 * np.pi * np.minimum(t, f // 2) / 150.0 + phase)
+    return truth, truth + rng.normal(0, jitter, size=truth.shape)
+
+
+def test_a_gap_at_rest_is_judged_by_the_validation_gaps_at_rest(monkeypatch):
+    """One trace, two 30-frame gaps of one length bucket: one in a fast swing, where the cubic spline is
+    best, one where the rope rests, where the spline turns the end samples' jitter into a bulge and a
+    straight line (or the still neighbours' motion) is exact. Scored on the validation gaps near its own
+    end speed, the gap at rest gets the fillers that suit rest; with one weight set per group it gets
+    the spline's bulge."""
+    def errors(kernel):
+        monkeypatch.setattr(gr, "SPEED_KERNEL", kernel)
+        rest, swing = [], []
+        for seed in range(6):
+            truth, pos = _swing_then_rest(seed)
+            missing = np.zeros(pos.shape[:2], bool)
+            missing[300:330, 3] = True
+            missing[900:930, 3] = True
+            arr = _arrays(pos, missing)
+            gr.repair_gaps(arr, np.full(pos.shape[1] - 1, 1000.0))
+            rest.append(np.linalg.norm(arr.pos[900:930, 3] - truth[900:930, 3], axis=1).mean())
+            swing.append(np.linalg.norm(arr.pos[300:330, 3] - truth[300:330, 3], axis=1).mean())
+        return np.median(rest), np.median(swing)
+
+    rest_matched, swing_matched = errors(np.log(2.0))
+    rest_pooled, swing_pooled = errors(1e9)  # every validation gap counts alike: one weight set per group
+    assert rest_matched < 2.0  # four times the jitter
+    assert rest_matched < 0.25 * rest_pooled
+    assert swing_matched < 1.1 * swing_pooled
+
+
 def test_repair_never_moves_observed_samples():
     rng = np.random.default_rng(5)
     pos = _take("smooth", f=600, r=7) + rng.normal(size=(600, 7, 3))

@@ -44,7 +44,10 @@ k, b = the first one after.
    score. A group's score is shrunk towards its bucket's score pooled over all
    traces (POOL_WEIGHT gaps' worth: few gaps are noisy); the candidates are then
    blended with weights ∝ score ** -BLEND_POWER, so a clearly better filler
-   takes nearly all the weight and near-ties are averaged. A group with no room
+   takes nearly all the weight and near-ties are averaged. Each real gap is
+   scored on its own: the validation gaps (the group's and the pooled ones)
+   count by how near their end speed is to the gap's (SPEED_KERNEL), so a gap
+   where the rope rests is not judged by the fast swings of the same trace. A group with no room
    for an artificial gap uses the bucket's pooled weights, else the first pass.
    All traces of a bucket share one grid of artificial-gap frames (one round
    per bucket), so hidden blocks coincide and every artificial gap's ends and
@@ -104,6 +107,13 @@ VALIDATION_CONTEXT = 4
 POOL_WEIGHT = 6.0
 #: blend weights ∝ score ** -BLEND_POWER
 BLEND_POWER = 4.0
+#: width (natural log of a speed ratio) of the end-speed kernel: a real gap's candidates are scored on its
+#: group's validation gaps (and the bucket's pooled ones) weighed by exp(-½ (ln(v_gap / v_val) / SPEED_KERNEL)²),
+#: v the trace's end speed (:func:`end_speed`). A gap at a still moment is then judged by the still
+#: validation gaps, one in a fast swing by the fast ones: on a resting rope the cubic spline turns
+#: the jitter of its end samples into a bulge of centimetres, where a straight line is exact. ln 2: a factor
+#: of two in speed is one width
+SPEED_KERNEL = float(np.log(2.0))
 #: invented samples are repaired this many (frame, trace) entries at a time
 REPAIR_CHUNK = 1 << 18
 
@@ -283,7 +293,8 @@ def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: i
     """Steps 2-3 for every two-sided gap sample of pos (in place, invented samples only).
 
     Returns the (R·B, C) blend weights of group trace·B + bucket (B = len(BUCKET_EDGES) + 1; rows of
-    groups without gaps are the fallback's), or None when there is no two-sided gap."""
+    groups without gaps are the fallback's), or None when there is no two-sided gap. (The repair itself
+    uses each gap's speed-matched weights, see :func:`validation_weights`.)"""
     n_frames, r = obs.shape
     kk, jj = np.nonzero(~obs)
     if len(kk) == 0:
@@ -300,17 +311,18 @@ def refine_by_validation(pos, obs, prev, nxt, left, right, rest_spacing, seed: i
     below = jj - left[kk, jj].astype(np.int64) - 1  # missing neighbours at k: the block j is part of
     above = right[kk, jj].astype(np.int64) - jj - 1
     cum_obs = observed_counts(obs)
-    weights = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing, group, a, n_missing,
-                                 below, above, n_buckets, seed, dynamics, character)
+    weights, gap_weights, sample_gap = validation_weights(pos, obs, (prev, nxt, left, right, cum_obs), rest_spacing,
+                                                          group, a, n_missing, below, above, n_buckets, seed,
+                                                          dynamics, character)
     # the dear candidates run only where the validation gave them a say
-    physics_wanted = (weights[:, PHYSICS].max(axis=1) > DEAR_MIN_WEIGHT)[group]
-    hand_wanted = (weights[:, HAND] > DEAR_MIN_WEIGHT)[group]
+    physics_wanted = (gap_weights[:, PHYSICS].max(axis=1) > DEAR_MIN_WEIGHT)[sample_gap]
+    hand_wanted = (gap_weights[:, HAND] > DEAR_MIN_WEIGHT)[sample_gap]
     step = max(1, REPAIR_CHUNK // max(1, r))
     for c0 in range(0, len(kk), step):  # chunks of samples: bounded memory on long takes
         c = slice(c0, c0 + step)
         cand = candidates(pos, obs, left, right, rest_spacing, kk[c], jj[c], a[c], b[c],
                           cum_obs[b[c] + 1] - cum_obs[a[c]], dynamics, physics_wanted[c], character, hand_wanted[c])
-        pos[kk[c], jj[c]] = np.einsum("cm,cmx->mx", weights[group[c]].T, cand).astype(np.float32)
+        pos[kk[c], jj[c]] = np.einsum("mc,cmx->mx", gap_weights[sample_gap[c]], cand).astype(np.float32)
     return weights
 
 
@@ -368,7 +380,9 @@ def _valid_starts(cum: np.ndarray, grid: np.ndarray, length: int, count: int, sp
 
 def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing, below, above, n_buckets,
                        seed: int = 0, dynamics=None, character=None) -> np.ndarray:
-    """(R·n_buckets, C) blend weights per (trace, bucket) group from artificial gaps (step 3).
+    """Blend weights from artificial gaps (step 3): (R·n_buckets, C) per (trace, bucket) group, and the
+    ones the repair uses, per real gap: (Q, C) float32 and the gap of each sample (M,) int (see
+    :func:`_speed_matched_weights`).
 
     arrays_real = (prev, nxt, left, right, cum_obs) of the real observations (see repair_gaps and
     observed_counts). Per two-sided gap sample (M,): group = trace·n_buckets + bucket, a its gap's last observed frame,
@@ -388,6 +402,8 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
     bucket = group % n_buckets
     cum_obs = arrays_real[4]
     speeds = {}  # per trace, when first needed: (F,) frame-to-frame speeds
+    per_val = []
+    sample_speed = np.zeros(len(group))
     # one round per bucket: all its traces share the artificial gaps' frames (one length), so the
     # hidden blocks of neighbouring traces coincide and every gap's ends stay really observed
     for bk in np.unique(bucket):
@@ -396,13 +412,14 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
         grid = _start_grid(n_frames, length, rng)
         # scored at a few frames spread over each artificial gap: the cost stays bounded for long gaps
         offsets = np.unique(np.round(np.linspace(0, length - 1, min(length, VALIDATION_SAMPLES))).astype(np.int64))
-        vk, vj, vg, va, hk, hj, fk, fj, hs = [], [], [], [], [], [], [], [], []
+        vk, vj, vg, va, hk, hj, fk, fj, hs, vs = [], [], [], [], [], [], [], [], [], []
         for g in np.unique(group[in_b]):
             sel = group == g
             j = int(g // n_buckets)
             if j not in speeds:
                 speeds[j] = frame_speeds(pos[:, j])
             speed_real = end_speed(speeds[j], a[sel], a[sel] + n_missing[sel] + 1)  # per sample: long gaps weigh more
+            sample_speed[sel] = speed_real
             speed_grid = end_speed(speeds[j], np.maximum(grid - 1, 0), np.minimum(grid + length, n_frames - 1))
             starts = _valid_starts(cum_obs[:, j], grid, length, VALIDATION_GAPS, speed_grid, speed_real)
             if len(starts) == 0:
@@ -413,6 +430,7 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
             vj.append(np.full(len(k), j, np.int64))
             va.append(np.repeat(starts - 1, len(offsets)))
             vg.append(np.full(len(k), g, np.int64))
+            vs.append(np.repeat(end_speed(speeds[j], starts - 1, starts + length), len(offsets)))
             lo, hi = max(0, j - int(np.median(below[sel]))), min(r - 1, j + int(np.median(above[sel])))
             for q in range(lo, hi + 1):
                 # first-pass estimates at the scored frames only. Known optimism: where a donor is
@@ -427,15 +445,17 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
                 fj.append(np.full(len(k_full), q, np.int64))
         if not vk:
             continue
-        vk, vj, va, vg, hk, hj, fk, fj, hs = (np.concatenate(x) for x in (vk, vj, va, vg, hk, hj, fk, fj, hs))
+        vk, vj, va, vg, hk, hj, fk, fj, hs, vs = (np.concatenate(x) for x in (vk, vj, va, vg, hk, hj, fk, fj, hs, vs))
         err = _validation_errors(pos, obs, arrays_real, rest_spacing, length, (vk, vj, va), (hk, hj, hs), (fk, fj),
                                  dynamics, character)
         for c in range(n_cand):
             sums[c] += np.bincount(vg, weights=err[c], minlength=n_groups)
+        per_val.append((vg, vs, err))
         counts += np.bincount(vg, minlength=n_groups)
         length_of[np.unique(vg)] = len(offsets)
     if not counts.any():
-        return weights
+        gap_key, sample_gap = np.unique(group * np.int64(n_frames) + a, return_inverse=True)
+        return weights, weights[gap_key // n_frames].astype(np.float32), sample_gap.ravel()
     # pooled per bucket over the traces where a candidate runs (the hand one only on the rope ends)
     active = active_candidates(dynamics, character, r)  # (C, G)
     bsum = (sums * active).reshape(n_cand, r, n_buckets).sum(axis=1)  # (C, B)
@@ -455,7 +475,51 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
     inv[~active] = 0.0  # not run: their rows are copies of the fallback
     w = (inv / inv.sum(axis=0, keepdims=True)).T  # (G, C)
     weights[usable] = w[usable]
-    return weights
+    gap_weights, sample_gap = _speed_matched_weights(weights, usable, group, a, sample_speed, per_val, active,
+                                                     prior, pooled, n_buckets, n_frames)
+    return weights, gap_weights, sample_gap
+
+
+def _speed_matched_weights(weights, usable, group, a, sample_speed, per_val, active, prior, pooled, n_buckets,
+                           n_frames):
+    """(Q, C) float32 blend weights per real gap, (M,) int the gap of each sample: the group's score with
+    every validation gap (its own and the bucket's pooled ones) weighed by how near its end speed is to
+    the real gap's (see SPEED_KERNEL). per_val: per bucket round (vg, vs, err) of the scored validation
+    samples: group, end speed (M_v,) and squared error (C, M_v). The other arguments as computed in
+    :func:`validation_weights`."""
+    gap_key, sample_gap = np.unique(group * np.int64(n_frames) + a, return_inverse=True)
+    sample_gap = sample_gap.ravel()
+    gap_group = gap_key // n_frames
+    gap_speed = np.zeros(len(gap_key))
+    gap_speed[sample_gap] = sample_speed
+    gap_weights = weights[gap_group].astype(np.float32)
+    if not per_val:
+        return gap_weights, sample_gap
+    val_group = np.concatenate([x[0] for x in per_val])
+    val_log_speed = np.log(np.maximum(np.concatenate([x[1] for x in per_val]), 1e-12))
+    val_err = np.concatenate([x[2] for x in per_val], axis=1)  # (C, M_v)
+    val_bucket = val_group % n_buckets
+    gap_log_speed = np.log(np.maximum(gap_speed, 1e-12))
+
+    def kernel(gaps, vals):  # (len(gaps), len(vals))
+        d = (gap_log_speed[gaps, None] - val_log_speed[None, vals]) / SPEED_KERNEL
+        return np.exp(-0.5 * d * d)
+
+    bounds = np.searchsorted(gap_group, np.arange(len(weights) + 1))  # gap_key is sorted by group
+    for g in np.flatnonzero(usable & (bounds[1:] > bounds[:-1])):
+        gaps = np.arange(bounds[g], bounds[g + 1])
+        own = np.flatnonzero(val_group == g)
+        pool = np.flatnonzero(val_bucket == g % n_buckets)
+        k_own, k_pool = kernel(gaps, own), kernel(gaps, pool)
+        runs = active[:, val_group[pool]].astype(np.float64)  # (C, P): the pooled scores count where a candidate runs
+        num, den = k_pool @ (val_err[:, pool] * runs).T, k_pool @ runs.T  # (Q_g, C)
+        # no validation gap of the bucket near this speed: the bucket's plain pooled score
+        pooled_near = np.where(den > 1e-6, num / np.maximum(den, 1e-12), pooled[:, g % n_buckets][None])
+        score = (k_own @ val_err[:, own].T + prior[g] * pooled_near) / (k_own.sum(axis=1) + prior[g])[:, None]
+        inv = np.maximum(score, 1e-12) ** -BLEND_POWER
+        inv[:, ~active[:, g]] = 0.0
+        gap_weights[gaps] = inv / inv.sum(axis=1, keepdims=True)
+    return gap_weights, sample_gap
 
 
 def _validation_errors(pos, obs, arrays_real, rest_spacing, length, targets, hidden, hidden_all, dynamics=None,
