@@ -58,8 +58,10 @@ How a pass works (forward; the backward pass is the same with time reversed):
   while the trace rode the short one.
 * Merged markers (two rope markers seen as one point): the point goes to one
   trace, the other is invented (never two traces on one point).
-* A trace that finds nothing is invented at its prediction (pulled back within
-  reach of its riding neighbours); offline, :mod:`.gap_repair` replaces those
+* A trace that finds nothing is invented at its prediction. Predictions are
+  pulled back within reach of the riding neighbours before they are gated (a
+  long-lost trace carried far off would otherwise never find its marker
+  again beside them); offline, :mod:`.gap_repair` replaces those
   with a both-ends estimate afterwards.
 """
 
@@ -91,6 +93,9 @@ FRESH_SECONDS = 0.25
 #: a trace does not take a point this many times nearer a free neighbour's prediction than its own
 #: (at 1 it also refused right claims where both predictions were poor: whip labelling fell to 99.92 %)
 STEAL_RATIO = 2.0
+#: rounds of projection of a prediction onto the two balls of reach around its riding neighbours (each
+#: round onto one then the other; where the balls meet, a few rounds come within a millimetre of both)
+PULL_BACK_ROUNDS = 4
 #: a prediction nearer a point than this many rest spacings tells its marker from the next one
 #: (DefaultPass._next_to_anchor)
 ANCHOR_TRUST = 0.5
@@ -510,8 +515,7 @@ class DefaultPass:
             a.status[sl, riding] = OBSERVED
             self.last_obs[riding] = k + step * (n_ok - 1)
         if len(free):
-            inv = self._pull_back(geom["pred"][:n_ok], geom, slice(0, n_ok))
-            a.pos[sl, free] = inv[rows]
+            a.pos[sl, free] = geom["pred"][:n_ok][rows]  # already within reach of the riding neighbours
             a.pidx[sl, free] = -1
             a.status[sl, free] = INVENTED
 
@@ -565,8 +569,7 @@ class DefaultPass:
                                      strict=True):
                     self.claim(j, int(tt), k, step, int(pk))
             if (~took).any():
-                inv = self._pull_back(geom["pred"], geom, slice(0, 1))[0]
-                a.invent(k, free[~took], inv[~took])
+                a.invent(k, free[~took], geom["pred"][0][~took])
         self.cur[(self.cur >= 0) & (self.end == k)] = -1
 
     def _assign(self, free: np.ndarray, riding: np.ndarray, cidx: np.ndarray, cost: np.ndarray,
@@ -675,7 +678,8 @@ class DefaultPass:
         Returns a dict: pred (n, Fr, 3) float64, radius (n, Fr), the nearest riding neighbours' positions
         pl/pr (n, Fr, 3) with has_l/has_r (Fr,), arc distances dl/dr (Fr,), lk (Fr,) last observed frame.
         Prediction: α·(own constant velocity) + (1 − α)·(last position moved as the nearest riding
-        neighbours moved since then, weighted by arc length), α = 1/gap.
+        neighbours moved since then, weighted by arc length), α = 1/gap, then pulled within reach of
+        those neighbours (:meth:`_pull_back`).
         """
         a = self.a
         lk = self.last_obs[free] if lk is None else lk
@@ -717,6 +721,11 @@ class DefaultPass:
         geom = {"pred": pred, "radius": radius, "pl": pl, "pr": pr, "has_l": has_l, "has_r": has_r,
                 "adj_l": has_l & (ln == free - 1), "adj_r": has_r & (rn == free + 1), "dl": dl, "dr": dr,
                 "lk": lk}
+        # pulled within reach of the riding neighbours, for the gates as for the invented samples: after a
+        # long gap the carried position can drift far off (the neighbours' displacement since the last
+        # sight is from where they were then, which may itself have been an estimate), and a prediction
+        # more than gamma_max from a marker that is back beside its neighbours never finds it again
+        geom["pred"] = self._pull_back(pred, geom, slice(None))
         return geom
 
     def _end_local_frames(self, free, riding, riding_pts, lk, p_last, struct, growth):
@@ -832,18 +841,23 @@ class DefaultPass:
     def _pull_back(self, pred, geom, rows):
         """Invented positions: predictions pulled within reach (rest spacing·(1+stretch)) of the
         nearest riding neighbours. pred (n, Fr, 3) -> same shape."""
-        p = pred.copy()
-        for has, anchor, d in ((geom["has_l"], geom["pl"][rows], geom["dl"]), (geom["has_r"], geom["pr"][rows],
-                                                                                 geom["dr"])):
-            if not has.any():
-                continue
-            v = p - anchor
-            nrm = np.sqrt(np.einsum("nfc,nfc->nf", v, v))
-            reach = (d * (1.0 + self.res.stretch))[None, :]
-            over = has[None, :] & (nrm > reach)
-            if over.any():
-                scale = np.where(over, reach / np.where(nrm > 0, nrm, 1.0), 1.0)
-                p = np.where(over[:, :, None], anchor + v * scale[:, :, None], p)
+        p = pred
+        sides = [(has, anchor, d * (1.0 + self.res.stretch))
+                 for has, anchor, d in ((geom["has_l"], geom["pl"][rows], geom["dl"]),
+                                        (geom["has_r"], geom["pr"][rows], geom["dr"])) if has.any()]
+        for _ in range(PULL_BACK_ROUNDS):  # alternate projections onto the two balls: into both
+            moved = False
+            for has, anchor, reach in sides:
+                v = p - anchor
+                over = has[None, :] & (np.einsum("nfc,nfc->nf", v, v) > (reach * reach * (1.0 + 1e-9))[None, :])
+                if over.any():  # rare: copy and move only those
+                    p = p.copy() if p is pred else p
+                    _, f = np.nonzero(over)
+                    vo = v[over]
+                    p[over] = anchor[over] + vo * (reach[f] / np.sqrt(np.einsum("mc,mc->m", vo, vo)))[:, None]
+                    moved = True
+            if not moved or len(sides) < 2:
+                break
         return p
 
 
