@@ -471,3 +471,55 @@ def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
     assert np.linalg.norm(pred - riding_now[0, 1]) <= reach
     marker = np.array([0.1, 0.0, 0.0])
     assert np.linalg.norm(pred - marker) < SPACING < geom["radius"][0, 0]
+
+
+def _folded_pair_pass(opens: bool):
+    """A DefaultPass at event frame 0 (forward) with four tracklets of 30 frames: marker 3 (ridden by
+    trace 3) and the points back of markers 4, 5 and 6, the rope along x at 0.1 m spacing. Markers 4 and
+    5 come back 1 cm apart (the rope folded there); if `opens`, the fold opens over the next 10 frames."""
+    from types import SimpleNamespace
+
+    from ropemocap_addon.core.tracker.default import DefaultPass
+    from ropemocap_addon.core.tracker.tracklets import Tracklets
+
+    n = 30
+    f = np.arange(n, dtype=np.float64)
+    x = np.stack([np.full(n, 0.3), np.full(n, 0.4), np.full(n, 0.41), np.full(n, 0.5)])  # markers 3-6
+    y = np.zeros((4, n))
+    y[2] = 0.01
+    if opens:
+        x[2] = 0.41 + 0.09 * np.minimum(f / 10.0, 1.0)
+        x[3] = 0.5 + 0.1 * np.minimum(f / 10.0, 1.0)
+    pts = np.stack([x, y, np.zeros_like(x)], axis=2).reshape(-1, 3)  # tracklet-major
+    tl = Tracklets(point_tracklet=np.repeat(np.arange(4), n).astype(np.int32), order=np.arange(4 * n),
+                   start=np.arange(4) * n, first=np.zeros(4, np.int64), length=np.full(4, n), source="linked")
+    pas = DefaultPass.__new__(DefaultPass)
+    pas.points, pas.tl, pas.n_frames, pas.step, pas.order_window = pts.astype(np.float32), tl, 100, 1, n
+    pas.arc = np.arange(10) * SPACING
+    pas.cur = np.full(10, -1)
+    pas.cur[3] = 0  # trace 3 rides marker 3's tracklet
+    free = np.array([4, 5, 6])
+    cidx = np.array([n, 2 * n, 3 * n])  # frame 0 of markers 4, 5, 6
+    geom = {"adj_l": np.array([True, False, False]), "adj_r": np.array([False, False, False])}
+    return pas, free, cidx, geom
+
+
+@pytest.mark.parametrize("opens", [True, False])
+def test_neighbours_claiming_a_fold_take_their_points_in_the_ropes_order(opens):
+    """Traces 4 and 5 take the two points of a fold the wrong way round (marker 5's to trace 4): once the
+    fold opens, the chain 3 -> 4 -> 5 -> 6 jumps two spacings twice in that order, so the two swap. While
+    it stays folded nothing tells them apart, and the claims stand. A side with nothing known, or a pair
+    the gates would not have let swap, leaves the claims as they are."""
+    pas, free, cidx, geom = _folded_pair_pass(opens)
+    got = np.array([1, 0, 2])
+    allowed = np.ones((3, 3), bool)
+    pas._order_pairs(0, free, got, cidx, allowed, geom)
+    np.testing.assert_array_equal(got, [0, 1, 2] if opens else [1, 0, 2])
+    # nothing known on one side (no adjacent riding marker before trace 4): one side's word is not enough
+    got = np.array([1, 0, 2])
+    pas._order_pairs(0, free, got, cidx, allowed, dict(geom, adj_l=np.zeros(3, bool)))
+    np.testing.assert_array_equal(got, [1, 0, 2])
+    # a pair that could not take each other's points is left alone
+    allowed[0, 0] = False
+    pas._order_pairs(0, free, got, cidx, allowed, geom)
+    np.testing.assert_array_equal(got, [1, 0, 2])

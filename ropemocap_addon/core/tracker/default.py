@@ -93,6 +93,10 @@ FRESH_SECONDS = 0.25
 #: a trace does not take a point this many times nearer a free neighbour's prediction than its own
 #: (at 1 it also refused right claims where both predictions were poor: whip labelling fell to 99.92 %)
 STEAL_RATIO = 2.0
+#: two neighbouring traces claiming together swap their points when the swapped order's spacing errors
+#: along the chain, over ORDER_SECONDS of the tracklets, are lower by this much (mean relative error)
+ORDER_MARGIN = 0.25
+ORDER_SECONDS = 0.25
 #: rounds of projection of a prediction onto the two balls of reach around its riding neighbours (each
 #: round onto one then the other; where the balls meet, a few rounds come within a millimetre of both)
 PULL_BACK_ROUNDS = 4
@@ -127,6 +131,7 @@ class DefaultPass:
         self.by_last = np.argsort(tracklets.last, kind="stable")
         self.last_sorted = tracklets.last[self.by_last]
         self.swap_window = max(3, round(END_SWAP_SECONDS * res.fps))
+        self.order_window = max(3, round(ORDER_SECONDS * res.fps))
         self.fresh_frames = max(3, round(FRESH_SECONDS * res.fps))
 
     # --- claims ------------------------------------------------------------------------
@@ -558,6 +563,8 @@ class DefaultPass:
             got = np.full(len(free), -1, dtype=np.int64)
             if len(cidx):
                 got = self._assign(free, riding, cidx, np.where(ok, cost, np.inf), geom["pred"][0], geom)
+                if not self.res.online and np.count_nonzero(got >= 0) > 1:
+                    self._order_pairs(k, free, got, cidx, ok & np.isfinite(cost), geom)
             took = got >= 0
             if took.any():
                 fj = free[took]
@@ -639,6 +646,71 @@ class DefaultPass:
             r = ra if cost[ra, got[ra]] > cost[rb, got[rb]] else rb
             cost[r, got[r]] = np.inf
         return best_assign(cost)
+
+    def _order_pairs(self, k, free, got, cidx, allowed, geom):
+        """Offline, at event frame k: two neighbouring free traces that claim together and could each
+        take the other's point take them in the order that keeps the rope's spacing along the chain, from
+        what comes before them (the previous trace's new point, or an adjacent riding marker) to what
+        comes after, over the next ORDER_SECONDS of the tracklets involved, when that order is clearly
+        the better (by ORDER_MARGIN, mean relative spacing error per frame). After a long gap both
+        predictions can be off by most of a spacing and near both points alike, and on a folded rope
+        the two markers can be a centimetre apart at the claim: the cheapest pair first then swaps
+        them about as often as not, and each rides the other's tracklet from there on. Once the fold
+        opens, the swapped order jumps two spacings twice. got (len(free),) is changed in place;
+        allowed (len(free), len(cidx)) bool: the pairs the gates passed."""
+        n = len(free)
+        claimed = got >= 0
+        rows = np.flatnonzero(claimed)
+        tl = self.tl
+        step = self.step
+        frames = k + step * np.arange(self.order_window)
+        frames = frames[(frames >= 0) & (frames < self.n_frames)]
+        track = np.full(n, -1, dtype=np.int64)
+        track[rows] = tl.point_tracklet[cidx[got[rows]]]
+
+        def path(t):  # (len(frames), 3) tracklet t's positions, NaN where it does not exist
+            out = np.full((len(frames), 3), np.nan)
+            if t >= 0:
+                on = (frames >= tl.first[t]) & (frames <= tl.last[t])
+                out[on] = self.points[tl.order[tl.start[t] + frames[on] - tl.first[t]]]
+            return out
+
+        def link_err(x, y, d):  # (len(frames),) relative spacing error, NaN where an end is unknown
+            rel = np.linalg.norm(x - y, axis=1) / d - 1.0
+            return np.where(rel > 0, rel, -COMPRESSION_WEIGHT * rel)
+
+        def mean_chain(links):
+            e = sum(links)
+            e = e[np.isfinite(e)]
+            return float(e.mean()) if len(e) else np.nan
+
+        for i in range(n - 1):
+            lo, hi = i, i + 1
+            if not (claimed[lo] and claimed[hi] and free[hi] == free[lo] + 1
+                    and allowed[lo, got[hi]] and allowed[hi, got[lo]]):
+                continue
+            j_lo, j_hi = int(free[lo]), int(free[hi])
+            before = after = None
+            if lo > 0 and claimed[lo - 1] and free[lo - 1] == j_lo - 1:
+                before = path(track[lo - 1])
+            elif geom["adj_l"][lo]:
+                before = path(int(self.cur[j_lo - 1]))
+            if hi + 1 < n and claimed[hi + 1] and free[hi + 1] == j_hi + 1:
+                after = path(track[hi + 1])
+            elif geom["adj_r"][hi]:
+                after = path(int(self.cur[j_hi + 1]))
+            if before is None or after is None:  # one side's word is not enough: it may be wrong itself
+                continue
+            a, b = path(track[lo]), path(track[hi])
+            d_pair = self.arc[j_hi] - self.arc[j_lo]
+            d_before = self.arc[j_lo] - self.arc[j_lo - 1] if j_lo > 0 else 1.0
+            d_after = self.arc[j_hi + 1] - self.arc[j_hi] if j_hi + 1 < len(self.arc) else 1.0
+            e_now = mean_chain([link_err(before, a, d_before), link_err(a, b, d_pair), link_err(b, after, d_after)])
+            e_swapped = mean_chain([link_err(before, b, d_before), link_err(b, a, d_pair),
+                                    link_err(a, after, d_after)])
+            if np.isfinite(e_now) and np.isfinite(e_swapped) and e_swapped + ORDER_MARGIN < e_now:
+                got[lo], got[hi] = got[hi], got[lo]
+                track[[lo, hi]] = track[[hi, lo]]
 
     def _next_to_anchor(self, free, riding, rows, got, p, d_own, geom) -> int:
         """The row of a claim (rows (n,) of free traces that got points p (n, 3), squared distances
