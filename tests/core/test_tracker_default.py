@@ -477,7 +477,6 @@ def _folded_pair_pass(opens: bool):
     """A DefaultPass at event frame 0 (forward) with four tracklets of 30 frames: marker 3 (ridden by
     trace 3) and the points back of markers 4, 5 and 6, the rope along x at 0.1 m spacing. Markers 4 and
     5 come back 1 cm apart (the rope folded there); if `opens`, the fold opens over the next 10 frames."""
-    from types import SimpleNamespace
 
     from ropemocap_addon.core.tracker.default import DefaultPass
     from ropemocap_addon.core.tracker.tracklets import Tracklets
