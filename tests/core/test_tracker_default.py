@@ -445,7 +445,7 @@ def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
 
 def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
     """Trace 1 last seen at frame 2, when its neighbours 0 and 2 were themselves invented 0.8 m off where
-    they really were. Carried by their displacement since then, trace 1's prediction at frame 9 is 0.8 m
+    they really were. Carried by their displacement since then, trace 1's prediction at frame 39 is 0.8 m
     from its marker, beyond any search radius: it would never be found again. Pulled within reach of
     the neighbours riding now, it lies within a spacing of the marker."""
     from types import SimpleNamespace
@@ -453,20 +453,21 @@ def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
     from ropemocap_addon.core.tracker.default import DefaultPass
     from ropemocap_addon.core.tracker.state import RopeArrays
 
-    n_frames = 10
+    n_frames = 40
     arrays = RopeArrays(n_frames, 3, 1)
     arrays.pos[2] = [[0.0, 0.8, 0.0], [0.1, 0.0, 0.0], [0.2, 0.8, 0.0]]  # the neighbours' estimates, 0.8 m up
     arrays.status[2] = [INVENTED, OBSERVED, INVENTED]
     pas = DefaultPass.__new__(DefaultPass)
     pas.a, pas.n_frames = arrays, n_frames
     pas.arc = np.arange(3) * SPACING
-    pas.last_obs = np.array([9, 2, 9])
+    pas.last_obs = np.array([39, 2, 39])
+    pas.pull_back_frames = 12  # 0.1 s at 120 Hz: trace 1 has been missing 37 frames
     pas.res = SimpleNamespace(stretch=0.1, gamma_growth=0.5)
     pas.gamma, pas.gamma_max = 0.03, 0.5
     riding_now = np.array([[[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]]])  # (1 frame, 2 riding, 3)
-    geom = pas._predict_rows(np.array([9]), np.array([1]), np.array([0, 2]), riding_now)
+    geom = pas._predict_rows(np.array([39]), np.array([1]), np.array([0, 2]), riding_now)
     pred = geom["pred"][0, 0]
-    reach = SPACING * 1.1 + 0.002  # alternate projections: within 2 mm of both balls
+    reach = SPACING * 1.1 + 1e-9
     assert np.linalg.norm(pred - riding_now[0, 0]) <= reach
     assert np.linalg.norm(pred - riding_now[0, 1]) <= reach
     marker = np.array([0.1, 0.0, 0.0])

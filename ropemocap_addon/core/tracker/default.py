@@ -58,10 +58,10 @@ How a pass works (forward; the backward pass is the same with time reversed):
   while the trace rode the short one.
 * Merged markers (two rope markers seen as one point): the point goes to one
   trace, the other is invented (never two traces on one point).
-* A trace that finds nothing is invented at its prediction. Predictions are
-  pulled back within reach of the riding neighbours before they are gated (a
-  long-lost trace carried far off would otherwise never find its marker
-  again beside them); offline, :mod:`.gap_repair` replaces those
+* A trace that finds nothing is invented at its prediction, pulled back within
+  reach of its riding neighbours. A trace missing 0.1 s or more is gated at
+  that pulled-back prediction too (carried far off, a long-lost trace would
+  otherwise never find its marker again beside them); offline, :mod:`.gap_repair` replaces those
   with a both-ends estimate afterwards.
 """
 
@@ -97,9 +97,8 @@ STEAL_RATIO = 2.0
 #: along the chain, over ORDER_SECONDS of the tracklets, are lower by this much (mean relative error)
 ORDER_MARGIN = 0.25
 ORDER_SECONDS = 0.25
-#: rounds of projection of a prediction onto the two balls of reach around its riding neighbours (each
-#: round onto one then the other; where the balls meet, a few rounds come within a millimetre of both)
-PULL_BACK_ROUNDS = 4
+#: a trace missing this long is predicted within reach of its riding neighbours for the gates too
+PULL_BACK_GATE_SECONDS = 0.1
 #: a prediction nearer a point than this many rest spacings tells its marker from the next one
 #: (DefaultPass._next_to_anchor)
 ANCHOR_TRUST = 0.5
@@ -132,6 +131,7 @@ class DefaultPass:
         self.last_sorted = tracklets.last[self.by_last]
         self.swap_window = max(3, round(END_SWAP_SECONDS * res.fps))
         self.order_window = max(3, round(ORDER_SECONDS * res.fps))
+        self.pull_back_frames = max(1, round(PULL_BACK_GATE_SECONDS * res.fps))
         self.fresh_frames = max(3, round(FRESH_SECONDS * res.fps))
 
     # --- claims ------------------------------------------------------------------------
@@ -520,7 +520,8 @@ class DefaultPass:
             a.status[sl, riding] = OBSERVED
             self.last_obs[riding] = k + step * (n_ok - 1)
         if len(free):
-            a.pos[sl, free] = geom["pred"][:n_ok][rows]  # already within reach of the riding neighbours
+            inv = self._pull_back(geom["pred"][:n_ok], geom, slice(0, n_ok))
+            a.pos[sl, free] = inv[rows]
             a.pidx[sl, free] = -1
             a.status[sl, free] = INVENTED
 
@@ -576,7 +577,8 @@ class DefaultPass:
                                      strict=True):
                     self.claim(j, int(tt), k, step, int(pk))
             if (~took).any():
-                a.invent(k, free[~took], geom["pred"][0][~took])
+                inv = self._pull_back(geom["pred"], geom, slice(0, 1))[0]
+                a.invent(k, free[~took], inv[~took])
         self.cur[(self.cur >= 0) & (self.end == k)] = -1
 
     def _assign(self, free: np.ndarray, riding: np.ndarray, cidx: np.ndarray, cost: np.ndarray,
@@ -660,6 +662,11 @@ class DefaultPass:
         allowed (len(free), len(cidx)) bool: the pairs the gates passed."""
         n = len(free)
         claimed = got >= 0
+        # pairs of neighbouring traces that both claim and could each have the other's point
+        pairs = np.flatnonzero(claimed[:-1] & claimed[1:] & (free[1:] == free[:-1] + 1))
+        pairs = pairs[allowed[pairs, got[pairs + 1]] & allowed[pairs + 1, got[pairs]]]
+        if len(pairs) == 0:
+            return
         rows = np.flatnonzero(claimed)
         tl = self.tl
         step = self.step
@@ -684,10 +691,9 @@ class DefaultPass:
             e = e[np.isfinite(e)]
             return float(e.mean()) if len(e) else np.nan
 
-        for i in range(n - 1):
-            lo, hi = i, i + 1
-            if not (claimed[lo] and claimed[hi] and free[hi] == free[lo] + 1
-                    and allowed[lo, got[hi]] and allowed[hi, got[lo]]):
+        for lo in pairs.tolist():
+            hi = lo + 1
+            if not (allowed[lo, got[hi]] and allowed[hi, got[lo]]):  # an earlier swap moved a point
                 continue
             j_lo, j_hi = int(free[lo]), int(free[hi])
             before = after = None
@@ -750,8 +756,8 @@ class DefaultPass:
         Returns a dict: pred (n, Fr, 3) float64, radius (n, Fr), the nearest riding neighbours' positions
         pl/pr (n, Fr, 3) with has_l/has_r (Fr,), arc distances dl/dr (Fr,), lk (Fr,) last observed frame.
         Prediction: α·(own constant velocity) + (1 − α)·(last position moved as the nearest riding
-        neighbours moved since then, weighted by arc length), α = 1/gap, then pulled within reach of
-        those neighbours (:meth:`_pull_back`).
+        neighbours moved since then, weighted by arc length), α = 1/gap; for a trace missing
+        PULL_BACK_GATE_SECONDS or more, pulled within reach of those neighbours (:meth:`_pull_back`).
         """
         a = self.a
         lk = self.last_obs[free] if lk is None else lk
@@ -793,11 +799,21 @@ class DefaultPass:
         geom = {"pred": pred, "radius": radius, "pl": pl, "pr": pr, "has_l": has_l, "has_r": has_r,
                 "adj_l": has_l & (ln == free - 1), "adj_r": has_r & (rn == free + 1), "dl": dl, "dr": dr,
                 "lk": lk}
-        # pulled within reach of the riding neighbours, for the gates as for the invented samples: after a
-        # long gap the carried position can drift far off (the neighbours' displacement since the last
-        # sight is from where they were then, which may itself have been an estimate), and a prediction
-        # more than gamma_max from a marker that is back beside its neighbours never finds it again
-        geom["pred"] = self._pull_back(pred, geom, slice(None))
+        # after a long gap the carried position can drift far off (the neighbours' displacement since the
+        # last sight is from where they were then, which may itself have been an estimate), and a
+        # prediction more than gamma_max from a marker that is back beside its neighbours never finds
+        # it again: the gates get it pulled within reach of them. (The drift grows with the gap, so the
+        # block's last frame tells; the invented samples are pulled back when written, see _fill.)
+        # (a trace seen from one side only is carried in its neighbours' local frame instead, see
+        # _end_local_frames: there one ball says little)
+        cols = np.flatnonzero((g[-1] >= self.pull_back_frames) & has_l & has_r)
+        if len(cols):  # of those, the ones out of reach at the block's last frame
+            last = pred[-1, cols]
+            far_l = np.sum((last - pl[-1, cols]) ** 2, axis=1) > (dl[cols] * (1.0 + self.res.stretch)) ** 2
+            far_r = np.sum((last - pr[-1, cols]) ** 2, axis=1) > (dr[cols] * (1.0 + self.res.stretch)) ** 2
+            cols = cols[far_l | far_r]
+        if len(cols):
+            pred[:, cols] = self._into_both_reaches(pred[:, cols], pl[:, cols], pr[:, cols], dl[cols], dr[cols])
         return geom
 
     def _end_local_frames(self, free, riding, riding_pts, lk, p_last, struct, growth):
@@ -912,25 +928,54 @@ class DefaultPass:
 
     def _pull_back(self, pred, geom, rows):
         """Invented positions: predictions pulled within reach (rest spacing·(1+stretch)) of the
-        nearest riding neighbours. pred (n, Fr, 3) -> same shape."""
+        nearest riding neighbours, onto one ball then the other. pred (n, Fr, 3) -> same shape."""
         p = pred
-        sides = [(has, anchor, d * (1.0 + self.res.stretch))
-                 for has, anchor, d in ((geom["has_l"], geom["pl"][rows], geom["dl"]),
-                                        (geom["has_r"], geom["pr"][rows], geom["dr"])) if has.any()]
-        for _ in range(PULL_BACK_ROUNDS):  # alternate projections onto the two balls: into both
-            moved = False
-            for has, anchor, reach in sides:
-                v = p - anchor
-                over = has[None, :] & (np.einsum("nfc,nfc->nf", v, v) > (reach * reach * (1.0 + 1e-9))[None, :])
-                if over.any():  # rare: copy and move only those
-                    p = p.copy() if p is pred else p
-                    _, f = np.nonzero(over)
-                    vo = v[over]
-                    p[over] = anchor[over] + vo * (reach[f] / np.sqrt(np.einsum("mc,mc->m", vo, vo)))[:, None]
-                    moved = True
-            if not moved or len(sides) < 2:
-                break
+        for has, anchor, d in ((geom["has_l"], geom["pl"][rows], geom["dl"]), (geom["has_r"], geom["pr"][rows],
+                                                                                 geom["dr"])):
+            if not has.any():
+                continue
+            v = p - anchor
+            nrm = np.sqrt(np.einsum("nfc,nfc->nf", v, v))
+            reach = (d * (1.0 + self.res.stretch))[None, :]
+            over = has[None, :] & (nrm > reach)
+            if over.any():
+                scale = np.where(over, reach / np.where(nrm > 0, nrm, 1.0), 1.0)
+                p = np.where(over[:, :, None], anchor + v * scale[:, :, None], p)
         return p
+
+    def _into_both_reaches(self, pred, pl, pr, dl, dr):
+        """pred (n, m, 3) of traces with riding neighbours on both sides at pl, pr (n, m, 3), arc distances
+        dl, dr (m,): the nearest points within reach of both (the lens where the two balls of radius
+        spacing·(1+stretch) meet; where they do not meet, the point between the two at the arc's share)."""
+        ra, rb = (dl * (1.0 + self.res.stretch))[None, :], (dr * (1.0 + self.res.stretch))[None, :]
+
+        def onto_ball(x, c, r):
+            v = x - c
+            n = np.sqrt(np.einsum("nmc,nmc->nm", v, v))
+            return np.where((n > r)[..., None], c + v * (r / np.maximum(n, 1e-12))[..., None], x), n
+
+        def inside(x, c, r):
+            v = x - c
+            return np.einsum("nmc,nmc->nm", v, v) <= (r * r) * (1.0 + 1e-9)
+
+        pa, _ = onto_ball(pred, pl, ra)
+        pb, _ = onto_ball(pred, pr, rb)
+        ab = pr - pl
+        dist = np.sqrt(np.einsum("nmc,nmc->nm", ab, ab))
+        u = ab / np.maximum(dist, 1e-12)[..., None]
+        # the circle where the spheres meet: centre c on the axis, radius rho, in the plane normal to u
+        t = (dist * dist + ra * ra - rb * rb) / (2.0 * np.maximum(dist, 1e-12))
+        c = pl + u * t[..., None]
+        rho = np.sqrt(np.maximum(ra * ra - t * t, 0.0))
+        w = pred - c
+        w = w - u * np.einsum("nmc,nmc->nm", w, u)[..., None]
+        wn = np.sqrt(np.einsum("nmc,nmc->nm", w, w))
+        on_circle = c + w * (rho / np.maximum(wn, 1e-12))[..., None]
+        between = pl + u * (dist * ra / (ra + rb))[..., None]  # the balls do not meet
+        out = np.where((dist > ra + rb)[..., None], between, on_circle)
+        out = np.where(inside(pb, pl, ra)[..., None], pb, out)
+        out = np.where(inside(pa, pr, rb)[..., None], pa, out)
+        return out
 
 
 def track_default(session, tracklets, init, res, arrays: RopeArrays, k0: int, progress=None):
