@@ -38,6 +38,10 @@ How a pass works (forward; the backward pass is the same with time reversed):
   identities along the rope; nor, with its prediction off by more than half a
   spacing, a point within one spacing of its nearest riding neighbour while the
   trace next to that neighbour is left without one (:meth:`DefaultPass._assign`).
+  Offline, two neighbouring traces that claim together and could have each
+  other's points take them in the order that keeps the rope's spacing along the
+  chain over the next ORDER_SECONDS of their tracklets (:meth:`_order_pairs`: a
+  folded rope brings two markers back a centimetre apart).
 * Rope ends next to hand markers: when the end trace took a hand marker during
   an occlusion (or when the hand's and the end's fragments begin together), the
   true end comes back beside it; of the two, the one that keeps the rest spacing
