@@ -963,6 +963,9 @@ class DefaultPass:
             return np.einsum("nmc,nmc->nm", v, v) <= (r * r) * (1.0 + 1e-9)
 
         pa, _ = onto_ball(pred, pl, ra)
+        in_b = inside(pa, pr, rb)
+        if in_b.all():  # the usual case: the nearest point of the left ball is within the right one's reach
+            return pa
         pb, _ = onto_ball(pred, pr, rb)
         ab = pr - pl
         dist = np.sqrt(np.einsum("nmc,nmc->nm", ab, ab))
@@ -978,8 +981,7 @@ class DefaultPass:
         between = pl + u * (dist * ra / (ra + rb))[..., None]  # the balls do not meet
         out = np.where((dist > ra + rb)[..., None], between, on_circle)
         out = np.where(inside(pb, pl, ra)[..., None], pb, out)
-        out = np.where(inside(pa, pr, rb)[..., None], pa, out)
-        return out
+        return np.where(in_b[..., None], pa, out)
 
 
 def track_default(session, tracklets, init, res, arrays: RopeArrays, k0: int, progress=None):
