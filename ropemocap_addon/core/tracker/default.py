@@ -63,9 +63,10 @@ How a pass works (forward; the backward pass is the same with time reversed):
 * Merged markers (two rope markers seen as one point): the point goes to one
   trace, the other is invented (never two traces on one point).
 * A trace that finds nothing is invented at its prediction, pulled back within
-  reach of its riding neighbours. A trace missing 0.1 s or more is gated at
-  that pulled-back prediction too (carried far off, a long-lost trace would
-  otherwise never find its marker again beside them); offline, :mod:`.gap_repair` replaces those
+  reach of its riding neighbours. A trace missing 0.1 s or more between two
+  riding neighbours is gated at its prediction moved within reach of both
+  (carried far off, a long-lost trace would otherwise never find its marker
+  again beside them). Offline, :mod:`.gap_repair` replaces the invented samples
   with a both-ends estimate afterwards.
 """
 
@@ -806,10 +807,9 @@ class DefaultPass:
         # after a long gap the carried position can drift far off (the neighbours' displacement since the
         # last sight is from where they were then, which may itself have been an estimate), and a
         # prediction more than gamma_max from a marker that is back beside its neighbours never finds
-        # it again: the gates get it pulled within reach of them. (The drift grows with the gap, so the
-        # block's last frame tells; the invented samples are pulled back when written, see _fill.)
-        # (a trace seen from one side only is carried in its neighbours' local frame instead, see
-        # _end_local_frames: there one ball says little)
+        # it again: the gates get it pulled within reach of both. The drift grows with the gap, so the
+        # block's last frame tells; the invented samples are pulled back when written (_fill); a trace
+        # seen from one side only is carried in its neighbours' local frame instead (_end_local_frames)
         cols = np.flatnonzero((g[-1] >= self.pull_back_frames) & has_l & has_r)
         if len(cols):  # of those, the ones out of reach at the block's last frame
             last = pred[-1, cols]
@@ -956,17 +956,17 @@ class DefaultPass:
         def onto_ball(x, c, r):
             v = x - c
             n = np.sqrt(np.einsum("nmc,nmc->nm", v, v))
-            return np.where((n > r)[..., None], c + v * (r / np.maximum(n, 1e-12))[..., None], x), n
+            return np.where((n > r)[..., None], c + v * (r / np.maximum(n, 1e-12))[..., None], x)
 
         def inside(x, c, r):
             v = x - c
             return np.einsum("nmc,nmc->nm", v, v) <= (r * r) * (1.0 + 1e-9)
 
-        pa, _ = onto_ball(pred, pl, ra)
+        pa = onto_ball(pred, pl, ra)
         in_b = inside(pa, pr, rb)
         if in_b.all():  # the usual case: the nearest point of the left ball is within the right one's reach
             return pa
-        pb, _ = onto_ball(pred, pr, rb)
+        pb = onto_ball(pred, pr, rb)
         ab = pr - pl
         dist = np.sqrt(np.einsum("nmc,nmc->nm", ab, ab))
         u = ab / np.maximum(dist, 1e-12)[..., None]

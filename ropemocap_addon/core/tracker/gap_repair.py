@@ -47,8 +47,9 @@ k, b = the first one after.
    takes nearly all the weight and near-ties are averaged. Each real gap is
    scored on its own: the validation gaps (the group's and the pooled ones)
    count by how near their end speed is to the gap's (SPEED_KERNEL), so a gap
-   where the rope rests is not judged by the fast swings of the same trace. A group with no room
-   for an artificial gap uses the bucket's pooled weights, else the first pass.
+   where the rope rests is not judged by the fast swings of the same trace.
+   A group with no room for an artificial gap uses the bucket's pooled
+   weights, else the first pass.
    All traces of a bucket share one grid of artificial-gap frames (one round
    per bucket), so hidden blocks coincide and every artificial gap's ends and
    context stay really observed.
@@ -454,8 +455,8 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
         counts += np.bincount(vg, minlength=n_groups)
         length_of[np.unique(vg)] = len(offsets)
     if not counts.any():
-        gap_key, sample_gap = np.unique(group * np.int64(n_frames) + a, return_inverse=True)
-        return weights, weights[gap_key // n_frames].astype(np.float32), sample_gap.ravel()
+        gap_group, sample_gap = _gaps_of(group, a, n_frames)
+        return weights, weights[gap_group].astype(np.float32), sample_gap
     # pooled per bucket over the traces where a candidate runs (the hand one only on the rope ends)
     active = active_candidates(dynamics, character, r)  # (C, G)
     bsum = (sums * active).reshape(n_cand, r, n_buckets).sum(axis=1)  # (C, B)
@@ -480,6 +481,13 @@ def validation_weights(pos, obs, arrays_real, rest_spacing, group, a, n_missing,
     return weights, gap_weights, sample_gap
 
 
+def _gaps_of(group, a, n_frames):
+    """The real gaps of the two-sided gap samples (group, a (M,) each: a gap is one trace's frames between
+    two observed ones): (Q,) the group of each gap, in increasing order, and (M,) the gap of each sample."""
+    key, sample_gap = np.unique(group * np.int64(n_frames) + a, return_inverse=True)
+    return key // n_frames, sample_gap.ravel()
+
+
 def _speed_matched_weights(weights, usable, group, a, sample_speed, per_val, active, prior, pooled, n_buckets,
                            n_frames):
     """(Q, C) float32 blend weights per real gap, (M,) int the gap of each sample: the group's score with
@@ -487,10 +495,8 @@ def _speed_matched_weights(weights, usable, group, a, sample_speed, per_val, act
     the real gap's (see SPEED_KERNEL). per_val: per bucket round (vg, vs, err) of the scored validation
     samples: group, end speed (M_v,) and squared error (C, M_v). The other arguments as computed in
     :func:`validation_weights`."""
-    gap_key, sample_gap = np.unique(group * np.int64(n_frames) + a, return_inverse=True)
-    sample_gap = sample_gap.ravel()
-    gap_group = gap_key // n_frames
-    gap_speed = np.zeros(len(gap_key))
+    gap_group, sample_gap = _gaps_of(group, a, n_frames)
+    gap_speed = np.zeros(len(gap_group))
     gap_speed[sample_gap] = sample_speed
     gap_weights = weights[gap_group].astype(np.float32)
     if not per_val:
@@ -505,7 +511,7 @@ def _speed_matched_weights(weights, usable, group, a, sample_speed, per_val, act
         d = (gap_log_speed[gaps, None] - val_log_speed[None, vals]) / SPEED_KERNEL
         return np.exp(-0.5 * d * d)
 
-    bounds = np.searchsorted(gap_group, np.arange(len(weights) + 1))  # gap_key is sorted by group
+    bounds = np.searchsorted(gap_group, np.arange(len(weights) + 1))  # the gaps are sorted by group
     for g in np.flatnonzero(usable & (bounds[1:] > bounds[:-1])):
         gaps = np.arange(bounds[g], bounds[g + 1])
         own = np.flatnonzero(val_group == g)
