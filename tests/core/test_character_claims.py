@@ -87,10 +87,12 @@ def test_claims_that_are_the_ropes_own_are_kept():
 
 
 
-def test_ribbon_swing_body_marker_ridden_in_a_held_back_gap_is_let_go():
+def test_ribbon_swing_body_marker_ridden_in_a_held_back_gap_stays_off_the_rope():
     """The sample session where this was found: markers 6-7 of the ribbon held back 100 frames from frame
-    580; the trace of marker 6 takes the chest marker passing where marker 6 would be, 57 frames. Offline
-    the tracker lets it go (a note says so); nothing the rope keeps is a body point."""
+    580; the trace of marker 6 took the chest marker passing where marker 6 would be, 57 frames. Those
+    were samples a claim had filled back to before itself, left behind when the claim was reverted; the
+    revert now undoes them (test_tracker_default), and the release above need not act here. Nothing the
+    rope keeps is a body point, and the gap is repaired near the truth."""
     from ropemocap_addon.core.bench import accuracy, gaps, labelling
     from ropemocap_addon.core.bench.gaps import Gap
     from ropemocap_addon.core.tracker import RopeSelection, track
@@ -103,7 +105,6 @@ def test_ribbon_swing_body_marker_ridden_in_a_held_back_gap_is_let_go():
     result = track(gapped, RopeSelection(kind="ids", names=list(truth.rope_names_at_idle)), int(truth.idle_frame),
                    TrackParams(method="default", online=False))
     kind = truth.point_kind[keep]
-    assert any("let go of" in note for note in result.notes)
     assert not ((result.point_trace >= 0) & (kind != 0)).any()
     # ... and the gap is repaired near the truth rather than along the chest marker
     _, marker_trace = labelling.match_traces(result.point_trace, kind, truth.point_marker[keep], result.n_traces,

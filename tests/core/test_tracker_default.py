@@ -523,3 +523,38 @@ def test_neighbours_claiming_a_fold_take_their_points_in_the_ropes_order(opens):
     allowed[0, 0] = False
     pas._order_pairs(0, free, got, cidx, allowed, geom)
     np.testing.assert_array_equal(got, [1, 0, 2])
+
+
+def test_a_reverted_claim_undoes_the_samples_it_filled_back():
+    """Offline, trace 2 (invented since frame 4) takes at frame 20 a tracklet that began at frame 10: its
+    points 10-19 are filled back as trace 2's. When the claim is found wrong at frame 25 (it broke the
+    rope's spacing) and reverted, those filled-back samples go too, not only 20-24: else a body marker
+    the trace once rode stays rope over the stretch before the claim."""
+    from types import SimpleNamespace
+
+    from ropemocap_addon.core.tracker.default import DefaultPass
+    from ropemocap_addon.core.tracker.state import RopeArrays
+    from ropemocap_addon.core.tracker.tracklets import Tracklets
+
+    n_frames, first, length = 40, 10, 30
+    tl = Tracklets(point_tracklet=np.zeros(length, np.int32), order=np.arange(length), start=np.array([0]),
+                   first=np.array([first]), length=np.array([length]), source="linked")
+    arrays = RopeArrays(n_frames, 4, length)
+    arrays.status[:4] = OBSERVED
+    pas = DefaultPass.__new__(DefaultPass)
+    pas.tl, pas.a, pas.points = tl, arrays, np.zeros((length, 3), np.float32)
+    pas.res = SimpleNamespace(online=False)
+    pas.k0, pas.step = 0, 1
+    pas.cur = np.full(4, -1)
+    pas.claim_k, pas.claim_from = np.zeros(4, np.int64), np.zeros(4, np.int64)
+    pas.claim_prev, pas.end = np.zeros(4, np.int64), np.zeros(4, np.int64)
+    pas.last_obs = np.full(4, 3)
+    pas.claim(2, 0, 20, 1, prev_obs=3)
+    assert (arrays.status[first:20, 2] == OBSERVED).all()  # filled back to where the tracklet began
+    assert (arrays.point_trace[:10] == 2).all()
+    for k in range(20, 25):  # the pass rides it on
+        arrays.observe(k, np.array([2]), np.array([k - first]), pas.points[[k - first]])
+    pas.revert(2, 25, 1)
+    assert (arrays.status[first:25, 2] == INVENTED).all()
+    assert (arrays.point_trace[:15] == -1).all()
+    assert pas.last_obs[2] == 3

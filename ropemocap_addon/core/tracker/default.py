@@ -154,7 +154,7 @@ class DefaultPass:
         (its last trusted sight, should this claim turn out wrong)."""
         self.a.point_trace[self._suffix(t, k, step)] = j
         self.cur[j] = t
-        self.claim_k[j] = k
+        self.claim_k[j] = self.claim_from[j] = k
         self.end[j] = self.tl.last[t] if step > 0 else self.tl.first[t]
         self.claim_prev[j] = k if prev_obs is None else prev_obs
         if prev_obs is not None:
@@ -186,6 +186,7 @@ class DefaultPass:
         a.status[frames, j] = OBSERVED
         a.pidx[frames, j] = pts
         a.point_trace[pts] = j
+        self.claim_from[j] = frames[-1]  # a revert of this claim undoes these too
 
     def release(self, j: int, k: int, step: int):
         t = int(self.cur[j])
@@ -197,7 +198,8 @@ class DefaultPass:
 
     def revert(self, j: int, k: int, step: int):
         """Offline: trace j's samples on its current tracklet from the claim frame to before frame k
-        become invented again, and its last sight is the one before that claim.
+        become invented again (with those it filled back to before the claim), and its last sight is
+        the one before that claim.
 
         A tracklet is one marker throughout (tracklets.py), so once it breaks the rope's structure
         (a rest-spacing violation, or a rope end found to ride a hand) it was never this trace's
@@ -209,6 +211,7 @@ class DefaultPass:
         if self.res.online or c == self.k0 or (k - c) * step <= 0:
             return
         a = self.a
+        c = int(self.claim_from[j])  # with the samples the claim filled back (_backfill)
         lo, hi = (c, k) if step > 0 else (k + 1, c + 1)  # frames [lo, hi) in increasing order
         mine = a.pidx[lo:hi, j]
         mine = mine[mine >= 0]
@@ -258,6 +261,7 @@ class DefaultPass:
         a = self.a
         self.cur = np.full(r, -1, dtype=np.int64)
         self.claim_k = np.zeros(r, dtype=np.int64)
+        self.claim_from = np.zeros(r, dtype=np.int64)  # the claim's first sample in pass order (backfill included)
         self.claim_prev = np.full(r, k0, dtype=np.int64)
         self.end = np.zeros(r, dtype=np.int64)
         self.banned = [set() for _ in range(r)]
