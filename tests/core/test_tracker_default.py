@@ -463,7 +463,7 @@ def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
     pas.last_obs = np.array([39, 2, 39])
     pas.pull_back_frames = 12  # 0.1 s at 120 Hz: trace 1 has been missing 37 frames
     pas.res = SimpleNamespace(stretch=0.1, gamma_growth=0.5)
-    pas.gamma, pas.gamma_max = 0.03, 0.5
+    pas.gamma, pas.gamma_max, pas.tol = 0.03, 0.5, 0.01
     riding_now = np.array([[[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]]])  # (1 frame, 2 riding, 3)
     geom = pas._predict_rows(np.array([39]), np.array([1]), np.array([0, 2]), riding_now)
     pred = geom["pred"][0, 0]

@@ -815,10 +815,10 @@ class DefaultPass:
         # block's last frame tells; the invented samples are pulled back when written (_fill); a trace
         # seen from one side only is carried in its neighbours' local frame instead (_end_local_frames)
         cols = np.flatnonzero((g[-1] >= self.pull_back_frames) & has_l & has_r)
-        if len(cols):  # of those, the ones out of reach at the block's last frame
+        if len(cols):  # of those, the ones out of reach (beyond the gates' tolerance) at the block's last frame
             last = pred[-1, cols]
-            far_l = np.sum((last - pl[-1, cols]) ** 2, axis=1) > (dl[cols] * (1.0 + self.res.stretch)) ** 2
-            far_r = np.sum((last - pr[-1, cols]) ** 2, axis=1) > (dr[cols] * (1.0 + self.res.stretch)) ** 2
+            far_l = np.sum((last - pl[-1, cols]) ** 2, axis=1) > (dl[cols] * (1.0 + self.res.stretch) + self.tol) ** 2
+            far_r = np.sum((last - pr[-1, cols]) ** 2, axis=1) > (dr[cols] * (1.0 + self.res.stretch) + self.tol) ** 2
             cols = cols[far_l | far_r]
         if len(cols):
             pred[:, cols] = self._into_both_reaches(pred[:, cols], pl[:, cols], pr[:, cols], dl[cols], dr[cols])
