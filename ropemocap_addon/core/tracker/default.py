@@ -692,8 +692,7 @@ class DefaultPass:
             return out
 
         def link_err(x, y, d):  # (len(frames),) relative spacing error, NaN where an end is unknown
-            rel = np.linalg.norm(x - y, axis=1) / d - 1.0
-            return np.where(rel > 0, rel, -COMPRESSION_WEIGHT * rel)
+            return _spacing_error(np.linalg.norm(x - y, axis=1) / d - 1.0)
 
         def mean_chain(links):
             e = sum(links)
@@ -894,11 +893,9 @@ class DefaultPass:
         ok &= ~has_l[:, None] | (to_l <= (dl * (1.0 + stretch) + tol)[:, None])
         ok &= ~has_r[:, None] | (to_r <= (dr * (1.0 + stretch) + tol)[:, None])
         adj_l, adj_r = geom["adj_l"], geom["adj_r"]
-        # relative rest-spacing error to the adjacent observed neighbours: stretch counts fully, a shorter
-        # chord (the rope bends between two markers) only by COMPRESSION_WEIGHT
+        # relative rest-spacing error to the adjacent observed neighbours (_spacing_error)
         def spacing_err(to, d):
-            rel = to / d[:, None] - 1.0
-            return np.where(rel > 0, rel, -COMPRESSION_WEIGHT * rel)
+            return _spacing_error(to / d[:, None] - 1.0)
 
         err = np.where(adj_l[:, None], spacing_err(to_l, dl), 0.0)
         err += np.where(adj_r[:, None], spacing_err(to_r, dr), 0.0)
@@ -986,6 +983,12 @@ class DefaultPass:
         out = np.where((dist > ra + rb)[..., None], between, on_circle)
         out = np.where(inside(pb, pl, ra)[..., None], pb, out)
         return np.where(in_b[..., None], pa, out)
+
+
+def _spacing_error(rel):
+    """A chord's error from its rest spacing, given its relative length minus 1 (any shape): stretch counts
+    fully, a shorter chord (the rope bends between two markers) only by COMPRESSION_WEIGHT."""
+    return np.where(rel > 0, rel, -COMPRESSION_WEIGHT * rel)
 
 
 def track_default(session, tracklets, init, res, arrays: RopeArrays, k0: int, progress=None):
