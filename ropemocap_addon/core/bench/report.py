@@ -210,6 +210,9 @@ def markdown(results, methods, lengths, markers_held, ours, command, per_case) -
         "only where the take's own observed samples say it predicts them (the gap repair's self-validation), "
         "and no parameter of it is taken from the generator.",
         "",
+        "What the sessions' own simulation can refill at all, knowing more than a capture carries (the limit "
+        "behind the millimetre targets): `python -m ropemocap_addon bench ceiling` (docs/accuracy/ceiling.md).",
+        "",
         "Cells: mean / 95th percentile error in mm (lost % when any); column heads give the gap length in frames "
         "and the number of marker-gaps behind each cell.",
         "",

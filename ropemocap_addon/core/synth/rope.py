@@ -96,6 +96,9 @@ class RopeRun:
     #: (F,) int32 substeps used to reach each frame from the previous one
     substeps: np.ndarray
     params: RopeParams
+    #: (F, P, 3) float64 particle velocities (m/s) the solver carried out of each frame: with the
+    #: positions, the whole state the simulation continues from (bench/physics_ceiling.py uses it)
+    velocities: np.ndarray | None = None
 
     @property
     def markers(self) -> np.ndarray:
@@ -206,8 +209,10 @@ def simulate(params: RopeParams, fps: float, pins: dict, initial: np.ndarray, se
             solver.step_frame(held, 0, dt_frame, params.min_substeps, moving=False)
 
     out = np.empty((n_frames, params.n_particles, 3))
+    out_v = np.empty_like(out)
     used = np.zeros(n_frames, dtype=np.int32)
     out[0] = solver.x
+    out_v[0] = solver.v
     solver.drag = params.drag_per_s
     substeps = _substeps_per_frame(params, paths, n_frames)
     substeps[0] = 0
@@ -220,8 +225,39 @@ def simulate(params: RopeParams, fps: float, pins: dict, initial: np.ndarray, se
         a, b = first[f], first[f + 1]
         solver.step_frame({i: t[a:b] for i, t in targets.items()}, f - 1, dt_frame, int(substeps[f]))
         out[f] = solver.x
+        out_v[f] = solver.v
         used[f] = substeps[f]
-    return RopeRun(particles=out, substeps=used, params=params)
+    return RopeRun(particles=out, substeps=used, params=params, velocities=out_v)
+
+
+def resume(params: RopeParams, fps: float, held: dict, x0: np.ndarray, v0: np.ndarray, substeps,
+           colliders=None, reverse: bool = False) -> np.ndarray:
+    """Run the solver on from a given state, some particles held on given paths.
+
+    `held` maps a particle index (>= 0) to its (T, 3) path over the T frames to run
+    (Catmull-Rom between frames, as in `simulate`); `x0`, `v0` (P, 3) the positions
+    (m) and velocities (m/s) at the first of them; `substeps` (T,) the substeps to
+    reach each frame (entry 0 unused); `colliders` as in `simulate`, its centres
+    (T, S, 3) over the same frames. With `reverse` the frames run backwards in
+    time (the paths and colliders given in that order, `v0` the time-reversed
+    velocity): gravity and the stretch constraints are time-symmetric, and drag
+    turns into its opposite. Returns (T, P, 3) positions, frame 0 = `x0`.
+    """
+    paths = {int(i): np.asarray(p, np.float64) for i, p in held.items()}
+    n_frames = len(next(iter(paths.values())))
+    solver = _Solver(params, x0, paths)
+    if colliders is not None:
+        solver.set_colliders(*colliders)
+    solver.v[...] = v0
+    solver.drag = -params.drag_per_s if reverse else params.drag_per_s
+    out = np.empty((n_frames, params.n_particles, 3))
+    out[0] = solver.x
+    for f in range(1, n_frames):
+        n_sub = max(int(substeps[f]), params.min_substeps)
+        u = (f - 1) + np.arange(1, n_sub + 1) / n_sub
+        solver.step_frame({i: catmull_rom(p, u) for i, p in paths.items()}, f - 1, 1.0 / fps, n_sub)
+        out[f] = solver.x
+    return out
 
 
 def _substeps_per_frame(params, paths, n_frames):
