@@ -25,6 +25,13 @@ hidden stretch when the gap opens at frame a (the last seen frame):
 - ``captured markers, both ends``: the same, from the capture's own samples of
   the markers at a-2 .. a and b .. b+2 (with its jitter; a marker the capture
   does not see alone there is taken from the truth).
+- ``assimilated, forward`` / ``assimilated, both ends``: about the best a tracker
+  with a perfect rope model and perfect markers could hope for. The simulation
+  starts from the markers alone one second before a and runs to a with every
+  marker (the hidden ones too) held on its true path, so the rope between the
+  markers takes on what the markers' motion implies; from there on over the gap;
+  and the same backward from one second after b, blended as above. (Backward runs
+  are the weaker: friction and contact do not run backwards in time.)
 
 Compare with ``docs/accuracy/accuracy.md``: the same gaps (the gap plan of
 ``bench accuracy`` with the same --seed), there filled from the noisy capture.
@@ -44,7 +51,10 @@ from ..errors import CommandError
 from . import accuracy, gaps
 
 #: what the refill knows at the gap's start, in the order of the table's columns
-LEVELS = ("exact state", "seen shape", "markers, forward", "markers, both ends", "captured markers, both ends")
+LEVELS = ("exact state", "seen shape", "markers, forward", "markers, both ends", "captured markers, both ends",
+          "assimilated, forward", "assimilated, both ends")
+#: how long before the gap (and after it) the assimilated level runs with every marker held (s)
+ASSIMILATE_S = 1.0
 #: the cases of issue 4's two error targets: (markers held, gap frames)
 DEFAULT_CASES = ((1, 30), (3, 30))
 #: the re-run must reproduce the session's rope to this (m); anything more means the generator changed
@@ -78,7 +88,7 @@ def markers_only_state(params, markers: np.ndarray, f: int, fps: float):
     first = params.marker_particles[0]
     u = (np.arange(params.n_particles) - first) / params.particles_per_marker  # fractional marker index
     shapes = []
-    for g in (f - 2, f - 1, f):
+    for g in (max(f - 2, 0), max(f - 1, 0), f):  # (at the take's first frame the velocity is 0)
         m = markers[g]
         # two phantom markers straight on beyond each end, so the end spans and the stretches beyond
         # the end markers continue the last spacing instead of bending towards a clamped end
@@ -107,35 +117,29 @@ def refill(scene, run, fps: float, hidden_particles, start: int, stop: int, capt
     a, b = start - 1, stop
     forward = np.arange(a, b + 1)
     backward = forward[::-1]
-    held_ids = sorted({(k if k >= 0 else n_p + k) for k in scene.pins}
-                      | {int(i) for i in params.marker_particles if int(i) not in hidden})
+    pinned = {(k if k >= 0 else n_p + k) for k in scene.pins}
+    all_markers = {int(i) for i in params.marker_particles}
 
-    def held_over(frames):
+    def simulate_over(frames, x0, v0, held_ids, final_velocity=False):
+        """resume() over the consecutive frames (ascending: forward in time; descending: backward)."""
         paths = {}
         for k, path in scene.pins.items():
             paths[k if k >= 0 else n_p + k] = np.asarray(path)[frames]
         for i in held_ids:
             paths.setdefault(i, run.particles[frames, i])
-        return paths
+        colliders = None if scene.colliders is None else (scene.colliders[0][frames], scene.colliders[1])
+        # the substeps of the truth's own step between the same two frames
+        substeps = np.concatenate([[0], run.substeps[np.maximum(frames[1:], frames[:-1])]])
+        return resume(params, fps, paths, x0, v0, substeps, colliders, reverse=bool(frames[-1] < frames[0]),
+                      final_velocity=final_velocity)
 
-    def colliders_over(frames):
-        if scene.colliders is None:
-            return None
-        centres, radii = scene.colliders
-        return centres[frames], radii
-
-    # substeps to reach each frame of the run: forward the truth's own; backward, the truth's step
-    # between the same two frames
-    sub_fw = run.substeps[forward]
-    sub_bw = np.concatenate([[0], run.substeps[backward[:-1]]])
+    seen_ids = sorted(pinned | (all_markers - hidden))
 
     def run_forward(x0, v0):
-        return resume(params, fps, held_over(forward), x0, v0, sub_fw, colliders_over(forward))[1:-1]
+        return simulate_over(forward, x0, v0, seen_ids)[1:-1]
 
     def run_backward(x0, v0_reversed):
-        out = resume(params, fps, held_over(backward), x0, v0_reversed, sub_bw, colliders_over(backward),
-                     reverse=True)
-        return out[1:-1][::-1]
+        return simulate_over(backward, x0, v0_reversed, seen_ids)[1:-1][::-1]
 
     idx = np.array(sorted(hidden))
     truth_p = run.particles
@@ -157,6 +161,20 @@ def refill(scene, run, fps: float, hidden_particles, start: int, stop: int, capt
     if captured is not None:
         seen = np.where(np.isnan(captured), true_markers, captured)
         out["captured markers, both ends"] = from_markers(seen)[1]
+
+    window = int(round(ASSIMILATE_S * fps))
+    every_marker = sorted(pinned | all_markers)
+    w0 = max(a - window, 2)
+    before = np.arange(w0, a + 1)
+    xa, va = simulate_over(before, *markers_only_state(params, true_markers, w0, fps), every_marker, True)
+    w1 = max(min(b + window, n_frames - 1), b)
+    after = np.arange(w1, b - 1, -1)
+    xb, vb = simulate_over(after, *markers_only_state(params, true_markers[::-1], n_frames - 1 - w1, fps),
+                           every_marker, True)
+    ahead = run_forward(xa[-1], va)[:, idx]
+    behind = run_backward(xb[-1], vb)[:, idx]
+    out["assimilated, forward"] = ahead
+    out["assimilated, both ends"] = (1 - w) * ahead + w * behind
     return out
 
 

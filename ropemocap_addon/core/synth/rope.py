@@ -231,7 +231,7 @@ def simulate(params: RopeParams, fps: float, pins: dict, initial: np.ndarray, se
 
 
 def resume(params: RopeParams, fps: float, held: dict, x0: np.ndarray, v0: np.ndarray, substeps,
-           colliders=None, reverse: bool = False) -> np.ndarray:
+           colliders=None, reverse: bool = False, final_velocity: bool = False):
     """Run the solver on from a given state, some particles held on given paths.
 
     `held` maps a particle index (>= 0) to its (T, 3) path over the T frames to run
@@ -241,7 +241,8 @@ def resume(params: RopeParams, fps: float, held: dict, x0: np.ndarray, v0: np.nd
     (T, S, 3) over the same frames. With `reverse` the frames run backwards in
     time (the paths and colliders given in that order, `v0` the time-reversed
     velocity): gravity and the stretch constraints are time-symmetric, and drag
-    turns into its opposite. Returns (T, P, 3) positions, frame 0 = `x0`.
+    turns into its opposite. Returns (T, P, 3) positions, frame 0 = `x0`; with
+    `final_velocity` also the (P, 3) velocity (m/s, in the run's direction of time) at the last frame.
     """
     paths = {int(i): np.asarray(p, np.float64) for i, p in held.items()}
     n_frames = len(next(iter(paths.values())))
@@ -257,7 +258,7 @@ def resume(params: RopeParams, fps: float, held: dict, x0: np.ndarray, v0: np.nd
         u = (f - 1) + np.arange(1, n_sub + 1) / n_sub
         solver.step_frame({i: catmull_rom(p, u) for i, p in paths.items()}, f - 1, 1.0 / fps, n_sub)
         out[f] = solver.x
-    return out
+    return (out, solver.v.copy()) if final_velocity else out
 
 
 def _substeps_per_frame(params, paths, n_frames):
