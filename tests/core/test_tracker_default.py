@@ -558,3 +558,47 @@ def test_a_reverted_claim_undoes_the_samples_it_filled_back():
     assert (arrays.status[first:25, 2] == INVENTED).all()
     assert (arrays.point_trace[:15] == -1).all()
     assert pas.last_obs[2] == 3
+
+
+def _suspect_pass(body_moves: bool, online: bool = False):
+    """A DefaultPass at frame 0 (forward) where riding traces 3, 4, 5, 6 ride four 20-frame tracklets:
+    markers 3, 5 and 6 of a rope along x at 0.1 m spacing, and (for trace 4) a body marker within
+    reach of marker 3 but not of marker 5. If `body_moves`, the body marker rises 0.3 m over the
+    next 10 frames (out of reach of marker 3 too). Trace 4's claim is older than trace 5's."""
+    from types import SimpleNamespace
+
+    from ropemocap_addon.core.tracker.default import DefaultPass
+    from ropemocap_addon.core.tracker.tracklets import Tracklets
+
+    n = 20
+    f = np.arange(n, dtype=np.float64)
+    x = np.stack([np.full(n, 0.3), np.full(n, 0.35), np.full(n, 0.5), np.full(n, 0.6)])
+    y = np.zeros((4, n))
+    y[1] = 0.1 + (0.3 * np.minimum(f / 10.0, 1.0) if body_moves else 0.0)
+    pts = np.stack([x, y, np.zeros_like(x)], axis=2).reshape(-1, 3)  # tracklet-major
+    tl = Tracklets(point_tracklet=np.repeat(np.arange(4), n).astype(np.int32), order=np.arange(4 * n),
+                   start=np.arange(4) * n, first=np.zeros(4, np.int64), length=np.full(4, n), source="linked")
+    pas = DefaultPass.__new__(DefaultPass)
+    pas.points, pas.tl, pas.n_frames, pas.order_window = pts.astype(np.float32), tl, 100, 10
+    pas.arc = np.arange(10) * SPACING
+    pas.res = SimpleNamespace(stretch=0.1, online=online)
+    pas.tol = 0.01
+    riding = np.array([3, 4, 5, 6])
+    pas.cur = np.full(10, -1)
+    pas.cur[riding] = np.arange(4)
+    pas.claim_k = np.zeros(10, np.int64)
+    pas.claim_k[4], pas.claim_k[5] = -30, -5  # trace 5 claimed more recently
+    return pas, riding, pts.reshape(4, n, 3)[:, 0]
+
+
+def test_of_two_traces_breaking_the_spacing_the_one_whose_tracklet_leaves_the_rope_lets_go():
+    """Traces 4 and 5 break the spacing at frame 0, and each keeps it to its other neighbour there. Offline,
+    the next frames of the tracklets tell: trace 4's (a body marker) soon leaves marker 3's reach, trace 5's
+    stays beside marker 6, so trace 4 lets go, although trace 5's claim is the more recent. Where nothing
+    breaks ahead, and online (no look-ahead), the more recent claim goes, as before."""
+    pas, riding, pts = _suspect_pass(body_moves=True)
+    assert pas._suspect(4, 5, 1, riding, pts, 0) == 4
+    pas, riding, pts = _suspect_pass(body_moves=False)
+    assert pas._suspect(4, 5, 1, riding, pts, 0) == 5
+    pas, riding, pts = _suspect_pass(body_moves=True, online=True)
+    assert pas._suspect(4, 5, 1, riding, pts, 0) == 5

@@ -52,7 +52,9 @@ How a pass works (forward; the backward pass is the same with time reversed):
   other markers and never candidates.
 * Which of two traces breaking the rest spacing lets go (:meth:`_suspect`): the
   one that does not keep the spacing to its other riding neighbour (a rope end
-  has none: it goes when the inner one is consistent), else the more recent claim.
+  has none: it goes when the inner one is consistent); offline, when both keep
+  it, the one whose tracklet breaks it within ORDER_SECONDS; else the more
+  recent claim.
 * Offline, a claim found wrong is undone (:meth:`revert`): a tracklet is one
   marker throughout, so its samples from the claim on become invented and the
   trace predicts again from its last trusted sight. A tracklet taken at frame k
@@ -220,30 +222,59 @@ class DefaultPass:
         a.pidx[lo:hi, j] = -1
         self.last_obs[j] = self.claim_prev[j]
 
-    def _suspect(self, j: int, i: int, step: int, riding=None, pts=None) -> int:
+    def _suspect(self, j: int, i: int, step: int, riding=None, pts=None, k: int | None = None) -> int:
         """Of the riding traces j < i (next to each other among the riding ones) breaking the rest
-        spacing, the one to let go.
+        spacing at frame k, the one to let go.
 
         First the rope's structure: with the riding traces' points `pts` (len(riding), 3) at the
         violation frame, a trace that keeps the spacing to its other riding neighbour (j's below, i's
         above) stays and the other goes (a rope end has no other neighbour: it goes when the inner one
-        is consistent; a hand marker beside a handle breaks only the end's spacing). Otherwise the one
-        whose claim is more recent (in the pass direction) goes; ties -> i."""
+        is consistent; a hand marker beside a handle breaks only the end's spacing). When both keep it
+        there, offline, the next ORDER_SECONDS of the tracklets tell: a body marker taken beside the rope
+        soon moves out of reach of the rope marker next to it, while a rope marker stays in reach (the
+        one whose link breaks, and not the other's, goes). Otherwise the one whose claim is more recent
+        (in the pass direction) goes; ties -> i."""
         if riding is not None and len(riding) > 2:
             cj, ci = int(np.searchsorted(riding, j)), int(np.searchsorted(riding, i))
             ok_j = ok_i = None
+            lim_j = lim_i = None
             if cj > 0:
-                lim = (self.arc[j] - self.arc[riding[cj - 1]]) * (1.0 + self.res.stretch) + self.tol
-                ok_j = bool(np.sum((pts[cj] - pts[cj - 1]) ** 2) <= lim * lim)
+                lim_j = (self.arc[j] - self.arc[riding[cj - 1]]) * (1.0 + self.res.stretch) + self.tol
+                ok_j = bool(np.sum((pts[cj] - pts[cj - 1]) ** 2) <= lim_j * lim_j)
             if ci < len(riding) - 1:
-                lim = (self.arc[riding[ci + 1]] - self.arc[i]) * (1.0 + self.res.stretch) + self.tol
-                ok_i = bool(np.sum((pts[ci + 1] - pts[ci]) ** 2) <= lim * lim)
+                lim_i = (self.arc[riding[ci + 1]] - self.arc[i]) * (1.0 + self.res.stretch) + self.tol
+                ok_i = bool(np.sum((pts[ci + 1] - pts[ci]) ** 2) <= lim_i * lim_i)
             if ok_j and not ok_i:
                 return i
             if ok_i and not ok_j:
                 return j
+            if ok_j and ok_i and k is not None and not self.res.online:
+                frames = k + step * np.arange(self.order_window)
+                frames = frames[(frames >= 0) & (frames < self.n_frames)]
+                breaks_j = self._link_breaks(j, int(riding[cj - 1]), lim_j, frames)
+                breaks_i = self._link_breaks(i, int(riding[ci + 1]), lim_i, frames)
+                if breaks_j and not breaks_i:
+                    return j
+                if breaks_i and not breaks_j:
+                    return i
         cj, ci = self.claim_k[j] * step, self.claim_k[i] * step
         return j if cj > ci else i
+
+    def _link_breaks(self, j: int, n: int, limit: float, frames: np.ndarray) -> bool:
+        """Do the tracklets riding traces j and n ride now ever lie more than `limit` apart at `frames`
+        (where both exist)?"""
+        d = self._tracklet_path(int(self.cur[j]), frames) - self._tracklet_path(int(self.cur[n]), frames)
+        d2 = np.einsum("fc,fc->f", d, d)
+        return bool(np.any(d2[np.isfinite(d2)] > limit * limit))
+
+    def _tracklet_path(self, t: int, frames: np.ndarray) -> np.ndarray:
+        """(len(frames), 3) float64 tracklet t's positions at frames, NaN where it does not exist (or t < 0)."""
+        tl = self.tl
+        out = np.full((len(frames), 3), np.nan)
+        if t >= 0:
+            on = (frames >= tl.first[t]) & (frames <= tl.last[t])
+            out[on] = self.points[tl.order[tl.start[t] + frames[on] - tl.first[t]]]
+        return out
 
     def _pair_limits(self, riding: np.ndarray) -> np.ndarray:
         """(len(riding)-1,) largest allowed distance between consecutive riding traces: the rope
@@ -366,7 +397,7 @@ class DefaultPass:
         if viol_row >= 0:
             kb = k + step * viol_row
             for i in np.flatnonzero(bad[viol_row]).tolist():
-                s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts[viol_row])
+                s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts[viol_row], kb)
                 if self.cur[s] >= 0:
                     self.revert(s, kb, step)
                     self.release(s, kb, step)
@@ -548,7 +579,7 @@ class DefaultPass:
                 bad = np.einsum("ij,ij->i", dd, dd) > self._pair_limits(riding) ** 2
                 if bad.any():
                     for i in np.flatnonzero(bad).tolist():
-                        s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts)
+                        s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts, k)
                         if self.cur[s] >= 0:
                             self.revert(s, k, step)
                             self.release(s, k, step)
@@ -684,12 +715,8 @@ class DefaultPass:
         track = np.full(n, -1, dtype=np.int64)
         track[rows] = tl.point_tracklet[cidx[got[rows]]]
 
-        def path(t):  # (len(frames), 3) tracklet t's positions, NaN where it does not exist
-            out = np.full((len(frames), 3), np.nan)
-            if t >= 0:
-                on = (frames >= tl.first[t]) & (frames <= tl.last[t])
-                out[on] = self.points[tl.order[tl.start[t] + frames[on] - tl.first[t]]]
-            return out
+        def path(t):
+            return self._tracklet_path(int(t), frames)
 
         def link_err(x, y, d):  # (len(frames),) relative spacing error, NaN where an end is unknown
             return _spacing_error(np.linalg.norm(x - y, axis=1) / d - 1.0)
