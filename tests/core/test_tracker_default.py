@@ -602,3 +602,26 @@ def test_of_two_traces_breaking_the_spacing_the_one_whose_tracklet_leaves_the_ro
     assert pas._suspect(4, 5, 1, riding, pts, 0) == 5
     pas, riding, pts = _suspect_pass(body_moves=True, online=True)
     assert pas._suspect(4, 5, 1, riding, pts, 0) == 5
+
+
+def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
+    """A jump rope's end (trace 1) lost half a second, its search radius at 0.5 m, and trace 5, hidden
+    for two frames, radius 0.1 m. Marker 5 comes back 60 mm from trace 5's prediction and 215 mm from
+    trace 1's; both gates pass it. By cost (distance over radius: 0.43 against 0.6) trace 1 would take
+    it; trace 5 is the surer, and takes it. With radii alike, or trace 1's prediction the nearer, the
+    cost decides as before."""
+    free, riding = np.array([1, 5]), np.array([3, 4])
+    geom = _anchor_geom(free, riding, np.array([[0.3, 0.0, 0.0], [0.4, 0.0, 0.0]]))
+    geom["radius"] = np.array([[0.5, 0.1]])
+    pas = _bare_pass([[0.5, 0.06, 0.0]])
+    pred = np.array([[0.5, 0.275, 0.0], [0.5, 0.0, 0.0]])
+    cost = np.array([[0.43], [0.6]])
+    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    np.testing.assert_array_equal(got, [-1, 0])
+    geom["radius"] = np.array([[0.15, 0.1]])  # not twice as sure
+    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    np.testing.assert_array_equal(got, [0, -1])
+    geom["radius"] = np.array([[0.5, 0.1]])
+    pred = np.array([[0.5, 0.03, 0.0], [0.5, -0.1, 0.0]])  # trace 1's prediction the nearer
+    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    np.testing.assert_array_equal(got, [0, -1])

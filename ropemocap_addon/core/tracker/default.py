@@ -37,7 +37,9 @@ How a pass works (forward; the backward pass is the same with time reversed):
   prediction (j ± 1, left without a point) as its own, which would shift the
   identities along the rope; nor, with its prediction off by more than half a
   spacing, a point within one spacing of its nearest riding neighbour while the
-  trace next to that neighbour is left without one (:meth:`DefaultPass._assign`).
+  trace next to that neighbour is left without one; nor a point that a trace
+  getting nothing, with at most half its search radius (seen more recently),
+  predicts nearer (:meth:`DefaultPass._assign`).
   Offline, two neighbouring traces that claim together and could have each
   other's points take them in the order that keeps the rope's spacing along the
   chain over the next ORDER_SECONDS of their tracklets (:meth:`_order_pairs`: a
@@ -100,6 +102,9 @@ FRESH_SECONDS = 0.25
 #: a trace does not take a point this many times nearer a free neighbour's prediction than its own
 #: (at 1 it also refused right claims where both predictions were poor: whip labelling fell to 99.92 %)
 STEAL_RATIO = 2.0
+#: a point claimed by a trace goes to an unserved trace whose prediction is nearer it and whose search
+#: radius is at most 1/this of the claimant's (:meth:`DefaultPass._taken_from_surer`)
+SURER_RADIUS_RATIO = 2.0
 #: two neighbouring traces claiming together swap their points when the swapped order's spacing errors
 #: along the chain, over ORDER_SECONDS of the tracklets, are lower by this much (mean relative error)
 ORDER_MARGIN = 0.25
@@ -668,6 +673,8 @@ class DefaultPass:
                         stolen = int(rows[hit[0]])
                         break
                 if stolen < 0 and geom is not None:
+                    stolen = self._taken_from_surer(rows, got, p, pred, geom["radius"][0], allowed)
+                if stolen < 0 and geom is not None:
                     stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
                 if stolen >= 0:
                     cost[stolen, got[stolen]] = np.inf
@@ -688,6 +695,23 @@ class DefaultPass:
             r = ra if cost[ra, got[ra]] > cost[rb, got[rb]] else rb
             cost[r, got[r]] = np.inf
         return best_assign(cost)
+
+    def _taken_from_surer(self, rows, got, p, pred, radius, allowed) -> int:
+        """The row of a claim of a point that a surer trace would take: one that gets nothing here, whose
+        gates pass the point, whose search radius is at most half the claimant's (it was seen more
+        recently) and whose prediction is nearer the point; -1 when none. The cost (distance over
+        radius) cannot tell: after a long gap the radius is large, so a rope end lost for half a second
+        takes, at a lower cost, the marker of a trace two spacings along the rope hidden for two frames."""
+        unserved = np.flatnonzero(got < 0)
+        if len(unserved) == 0:
+            return -1
+        for i, r in enumerate(rows.tolist()):
+            d_own = np.sum((pred[r] - p[i]) ** 2)
+            d_u = np.sum((pred[unserved] - p[i]) ** 2, axis=1)
+            surer = (SURER_RADIUS_RATIO * radius[unserved] <= radius[r]) & (d_u < d_own)
+            if np.any(surer & allowed[unserved, got[r]]):
+                return r
+        return -1
 
     def _order_pairs(self, k, free, got, cidx, allowed, geom):
         """Offline, at event frame k: two neighbouring free traces that claim together and could each
