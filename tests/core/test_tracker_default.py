@@ -403,9 +403,12 @@ def _anchor_geom(free, riding, riding_pos):
     neighbour on each side (riding_pos (Rr, 3) at the frame), and search radii of a gap of a few frames."""
     at = np.searchsorted(riding, free)
     has_l, has_r = at > 0, at < len(riding)
-    pl = riding_pos[np.clip(at - 1, 0, len(riding) - 1)][None]
-    pr = riding_pos[np.clip(at, 0, len(riding) - 1)][None]
-    return {"has_l": has_l, "has_r": has_r, "pl": pl, "pr": pr, "radius": np.full((1, len(free)), 0.09)}
+    li, ri = np.clip(at - 1, 0, len(riding) - 1), np.clip(at, 0, len(riding) - 1)
+    pl, pr = riding_pos[li][None], riding_pos[ri][None]
+    return {"has_l": has_l, "has_r": has_r, "pl": pl, "pr": pr, "radius": np.full((1, len(free)), 0.09),
+            "adj_l": has_l & (riding[li] == free - 1), "adj_r": has_r & (riding[ri] == free + 1),
+            "dl": np.where(has_l, (free - riding[li]) * SPACING, 1.0),
+            "dr": np.where(has_r, (riding[ri] - free) * SPACING, 1.0)}
 
 
 def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
@@ -625,3 +628,27 @@ def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
     pred = np.array([[0.5, 0.03, 0.0], [0.5, -0.1, 0.0]])  # trace 1's prediction the nearer
     got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
     np.testing.assert_array_equal(got, [0, -1])
+
+
+def test_a_point_between_the_riding_neighbours_of_a_waiting_trace_is_left_to_it():
+    """Trace 6 free (markers 5 and 7 ride, 0.1 m either side), its gates refusing the point that comes
+    back between them (a flickering marker leaves it no velocity to predict by); trace 0, lost a while
+    with a larger radius, would take it. That point is marker 6: it is left alone. Trace 0 takes it
+    when its radius is the smaller, or when the point is out of reach of marker 7."""
+    free, riding = np.array([0, 6]), np.array([5, 7])
+
+    def geom(radius_0):
+        return {"has_l": np.array([False, True]), "has_r": np.array([True, True]),
+                "adj_l": np.array([False, True]), "adj_r": np.array([False, True]),
+                "dl": np.array([1.0, SPACING]), "dr": np.array([0.5, SPACING]),
+                "pl": np.array([[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]]),
+                "pr": np.array([[[0.5, 0.0, 0.0], [0.7, 0.0, 0.0]]]),
+                "radius": np.array([[radius_0, 0.25]])}
+
+    cost = np.array([[0.4], [np.inf]])
+    pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0]])
+    pas = _bare_pass([[0.6, 0.03, 0.0]])
+    np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.5)), [-1, -1])
+    np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.2)), [0, -1])
+    pas = _bare_pass([[0.55, 0.1, 0.0]])  # 0.18 m from marker 7: beyond its reach
+    np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.5)), [0, -1])

@@ -39,7 +39,8 @@ How a pass works (forward; the backward pass is the same with time reversed):
   spacing, a point within one spacing of its nearest riding neighbour while the
   trace next to that neighbour is left without one; nor a point that a trace
   getting nothing, with at most half its search radius (seen more recently),
-  predicts nearer (:meth:`DefaultPass._assign`).
+  predicts nearer; nor, with the larger radius, a point within reach of both
+  riding neighbours of a free trace that gets nothing (:meth:`DefaultPass._assign`).
   Offline, two neighbouring traces that claim together and could have each
   other's points take them in the order that keeps the rope's spacing along the
   chain over the next ORDER_SECONDS of their tracklets (:meth:`_order_pairs`: a
@@ -675,6 +676,8 @@ class DefaultPass:
                 if stolen < 0 and geom is not None:
                     stolen = self._taken_from_surer(rows, got, p, pred, geom["radius"][0], allowed)
                 if stolen < 0 and geom is not None:
+                    stolen = self._taken_between(rows, got, p, geom)
+                if stolen < 0 and geom is not None:
                     stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
                 if stolen >= 0:
                     cost[stolen, got[stolen]] = np.inf
@@ -710,6 +713,27 @@ class DefaultPass:
             d_u = np.sum((pred[unserved] - p[i]) ** 2, axis=1)
             surer = (SURER_RADIUS_RATIO * radius[unserved] <= radius[r]) & (d_u < d_own)
             if np.any(surer & allowed[unserved, got[r]]):
+                return r
+        return -1
+
+    def _taken_between(self, rows, got, p, geom) -> int:
+        """The row of a claim of a point within reach of both riding neighbours of another free trace
+        m (m - 1 and m + 1 ride) that gets nothing, by a trace whose search radius is the larger; -1 when
+        none. Such a point is marker m come back, even while m's own gates refuse it (a marker that
+        flickers for a few frames leaves m with no velocity to predict by); for another marker to be
+        there the rope would have to fold onto it."""
+        adj = geom["adj_l"] & geom["adj_r"] & (got < 0)
+        waiting = np.flatnonzero(adj)
+        if len(waiting) == 0:
+            return -1
+        radius = geom["radius"][0]
+        reach_l = geom["dl"][waiting] * (1.0 + self.res.stretch) + self.tol
+        reach_r = geom["dr"][waiting] * (1.0 + self.res.stretch) + self.tol
+        pl, pr = geom["pl"][0, waiting], geom["pr"][0, waiting]
+        for i, r in enumerate(rows.tolist()):
+            between = ((np.sum((pl - p[i]) ** 2, axis=1) <= reach_l ** 2)
+                       & (np.sum((pr - p[i]) ** 2, axis=1) <= reach_r ** 2))
+            if np.any(between & (radius[waiting] < radius[r])):
                 return r
         return -1
 
