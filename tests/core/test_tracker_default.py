@@ -652,3 +652,20 @@ def test_a_point_between_the_riding_neighbours_of_a_waiting_trace_is_left_to_it(
     np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.2)), [0, -1])
     pas = _bare_pass([[0.55, 0.1, 0.0]])  # 0.18 m from marker 7: beyond its reach
     np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.5)), [0, -1])
+
+
+def test_the_end_markers_back_together_are_not_taken_one_along():
+    """A rope's last three markers back at once after a gap, trace 6 riding at x = 0.6 m: trace 7 takes
+    marker 7's point (its prediction 50 mm off); trace 9, 150 mm off, could take marker 8's point more
+    cheaply than trace 8 (100 mm off), while marker 9's point passes nobody's gates. Marker 8's point is
+    one spacing from trace 7's new point, as marker 8 would be, and trace 8 gets nothing: it is trace
+    8's. With trace 9's prediction on the point, the claims stand (a prediction that near is trusted)."""
+    free, riding = np.array([7, 8, 9]), np.array([6])
+    geom = _anchor_geom(free, riding, np.array([[0.6, 0.0, 0.0]]))
+    geom["radius"] = np.full((1, 3), 0.2)
+    pas = _bare_pass([[0.7, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    cost = np.array([[0.41, np.inf], [0.71, 0.99], [0.65, 0.94]])
+    pred = np.array([[0.7, 0.05, 0.0], [0.8, 0.1, 0.0], [0.8, -0.15, 0.0]])
+    np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [0, 1, -1])
+    pred = np.array([[0.7, 0.02, 0.0], [0.8, 0.1, 0.0], [0.8, 0.0, 0.0]])
+    np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [0, -1, 1])

@@ -36,11 +36,12 @@ How a pass works (forward; the backward pass is the same with time reversed):
   other, and a trace may not take a point twice as near a free neighbour's
   prediction (j ± 1, left without a point) as its own, which would shift the
   identities along the rope; nor, with its prediction off by more than half a
-  spacing, a point within one spacing of its nearest riding neighbour while the
-  trace next to that neighbour is left without one; nor a point that a trace
-  getting nothing, with at most half its search radius (seen more recently),
-  predicts nearer; nor, with the larger radius, a point within reach of both
-  riding neighbours of a free trace that gets nothing (:meth:`DefaultPass._assign`).
+  spacing, a point within one spacing of its nearest riding neighbour (or of a
+  new claim with only free traces between) while the trace next to that
+  neighbour is left without one; nor a point that a trace getting nothing,
+  with at most half its search radius (seen more recently), predicts nearer;
+  nor, with the larger radius, a point within reach of both riding neighbours
+  of a free trace that gets nothing (:meth:`DefaultPass._assign`).
   Offline, two neighbouring traces that claim together and could have each
   other's points take them in the order that keeps the rope's spacing along the
   chain over the next ORDER_SECONDS of their tracklets (:meth:`_order_pairs`: a
@@ -809,15 +810,17 @@ class DefaultPass:
         prediction more than ANCHOR_TRUST spacings off; -1 when none. When many end markers were
         hidden a while (a whip's lash), every prediction is off by more than a spacing and the radius
         gates alone let a trace take its neighbour's marker. A prediction that near is trusted: a
-        rope hanging folded (a U from a hook) has its markers within a spacing of the anchor."""
-        if len(free) < 2 or len(riding) == 0:  # a trace two markers from its anchor has a free one between
+        rope hanging folded (a U from a hook) has its markers within a spacing of the anchor. A claim
+        of this frame anchors as well: the end markers of a rope all back at once after a gap are
+        taken one along (the end trace on the marker before it) when nothing rides between them."""
+        if len(free) < 2:  # a trace two markers from its anchor has a free one between
             return -1
         at = np.searchsorted(riding, free[rows])
         j = free[rows]
         reach_of = (1.0 + self.res.stretch)
         for side, has, anchor_at in ((-1, geom["has_l"], geom["pl"][0]), (1, geom["has_r"], geom["pr"][0])):
             ok = has[rows]
-            if not ok.any():
+            if len(riding) == 0 or not ok.any():
                 continue
             n = riding[np.clip(at - 1 if side < 0 else at, 0, len(riding) - 1)]  # the anchor
             q = n - side  # the marker next to it, on j's side
@@ -830,6 +833,18 @@ class DefaultPass:
             hit = np.flatnonzero(ok)
             if len(hit):
                 return int(rows[hit[0]])
+        # the same with a new claim of this frame as the anchor: of two claims with only free traces
+        # getting nothing between them, the one whose prediction is the nearer its point anchors the other
+        for i in range(len(rows) - 1):
+            jn, jm = int(j[i]), int(j[i + 1])
+            if jm - jn < 2 or at[i] != at[i + 1]:  # neighbours, or a riding trace between them
+                continue
+            anchor, other = (i, i + 1) if d_own[i] <= d_own[i + 1] else (i + 1, i)
+            q = int(j[anchor]) + (1 if anchor == i else -1)
+            spacing = abs(self.arc[j[anchor]] - self.arc[q])
+            d = np.sqrt(np.sum((p[other] - p[anchor]) ** 2))
+            if d <= spacing * reach_of + self.tol and d_own[other] > (ANCHOR_TRUST * spacing) ** 2:
+                return int(rows[other])
         return -1
 
     def _predict_rows(self, frames: np.ndarray, free: np.ndarray, riding: np.ndarray, riding_pts: np.ndarray,
