@@ -669,3 +669,23 @@ def test_the_end_markers_back_together_are_not_taken_one_along():
     np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [0, 1, -1])
     pred = np.array([[0.7, 0.02, 0.0], [0.8, 0.1, 0.0], [0.8, 0.0, 0.0]])
     np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [0, -1, 1])
+
+
+@pytest.mark.parametrize("opens", [True, False])
+def test_a_pair_at_the_ropes_end_takes_its_points_in_the_ropes_order(opens):
+    """The fold of the test above at the rope's end: traces 4 and 5 are the last two, and nothing comes
+    after trace 5. The side before them and the pair's own link decide: once the fold opens, the swapped
+    claims are put right. A pair with a trace after it that is not known is still left alone."""
+    pas, _, _, _ = _folded_pair_pass(opens)
+    n = 30
+    free, cidx = np.array([4, 5]), np.array([n, 2 * n])  # frame 0 of markers 4 and 5
+    geom = {"adj_l": np.array([True, False]), "adj_r": np.array([False, False])}
+    allowed = np.ones((2, 2), bool)
+    pas.arc = np.arange(6) * SPACING  # trace 5 is the rope's end
+    got = np.array([1, 0])
+    pas._order_pairs(0, free, got, cidx, allowed, geom)
+    np.testing.assert_array_equal(got, [0, 1] if opens else [1, 0])
+    pas.arc = np.arange(10) * SPACING  # trace 6 after them, not known
+    got = np.array([1, 0])
+    pas._order_pairs(0, free, got, cidx, allowed, geom)
+    np.testing.assert_array_equal(got, [1, 0])

@@ -45,7 +45,8 @@ How a pass works (forward; the backward pass is the same with time reversed):
   Offline, two neighbouring traces that claim together and could have each
   other's points take them in the order that keeps the rope's spacing along the
   chain over the next ORDER_SECONDS of their tracklets (:meth:`_order_pairs`: a
-  folded rope brings two markers back a centimetre apart).
+  folded rope brings two markers back a centimetre apart); the chain must be
+  known on both sides of the pair, or on one where the rope ends on the other.
 * Rope ends next to hand markers: when the end trace took a hand marker during
   an occlusion (or when the hand's and the end's fragments begin together), the
   true end comes back beside it; of the two, the one that keeps the rest spacing
@@ -789,15 +790,20 @@ class DefaultPass:
                 after = path(track[hi + 1])
             elif geom["adj_r"][hi]:
                 after = path(int(self.cur[j_hi + 1]))
-            if before is None or after is None:  # one side's word is not enough: it may be wrong itself
+            # one side's word is not enough (it may be wrong itself), unless the rope ends on the other
+            first, last = j_lo == 0, j_hi + 1 == len(self.arc)
+            if (before is None and not first) or (after is None and not last) or (before is None and after is None):
                 continue
             a, b = path(track[lo]), path(track[hi])
             d_pair = self.arc[j_hi] - self.arc[j_lo]
             d_before = self.arc[j_lo] - self.arc[j_lo - 1] if j_lo > 0 else 1.0
             d_after = self.arc[j_hi + 1] - self.arc[j_hi] if j_hi + 1 < len(self.arc) else 1.0
-            e_now = mean_chain([link_err(before, a, d_before), link_err(a, b, d_pair), link_err(b, after, d_after)])
-            e_swapped = mean_chain([link_err(before, b, d_before), link_err(b, a, d_pair),
-                                    link_err(a, after, d_after)])
+
+            e_now, e_swapped = (  # the links through the pair in either order, on the sides there are
+                mean_chain([link_err(x, y, d_pair)]
+                           + ([link_err(before, x, d_before)] if before is not None else [])
+                           + ([link_err(y, after, d_after)] if after is not None else []))
+                for x, y in ((a, b), (b, a)))
             if np.isfinite(e_now) and np.isfinite(e_swapped) and e_swapped + ORDER_MARGIN < e_now:
                 got[lo], got[hi] = got[hi], got[lo]
                 track[[lo, hi]] = track[[hi, lo]]
