@@ -244,6 +244,8 @@ def resume(params: RopeParams, fps: float, held: dict, x0: np.ndarray, v0: np.nd
     turns into its opposite. Returns (T, P, 3) positions, frame 0 = `x0`; with
     `final_velocity` also the (P, 3) velocity (m/s, in the run's direction of time) at the last frame.
     """
+    if not held:
+        raise ValueError("resume needs at least one held particle with a path over the frames to run")
     paths = {int(i): np.asarray(p, np.float64) for i, p in held.items()}
     n_frames = len(next(iter(paths.values())))
     solver = _Solver(params, x0, paths)

@@ -792,13 +792,12 @@ class DefaultPass:
                 after = path(int(self.cur[j_hi + 1]))
             # one side's word is not enough (it may be wrong itself), unless the rope ends on the other
             first, last = j_lo == 0, j_hi + 1 == len(self.arc)
-            if (before is None and not first) or (after is None and not last) or (before is None and after is None):
+            if (before is None and not first) or (after is None and not last):
                 continue
             a, b = path(track[lo]), path(track[hi])
             d_pair = self.arc[j_hi] - self.arc[j_lo]
             d_before = self.arc[j_lo] - self.arc[j_lo - 1] if j_lo > 0 else 1.0
             d_after = self.arc[j_hi + 1] - self.arc[j_hi] if j_hi + 1 < len(self.arc) else 1.0
-
             e_now, e_swapped = (  # the links through the pair in either order, on the sides there are
                 mean_chain([link_err(x, y, d_pair)]
                            + ([link_err(before, x, d_before)] if before is not None else [])
