@@ -689,3 +689,18 @@ def test_a_pair_at_the_ropes_end_takes_its_points_in_the_ropes_order(opens):
     got = np.array([1, 0])
     pas._order_pairs(0, free, got, cidx, allowed, geom)
     np.testing.assert_array_equal(got, [1, 0])
+
+
+def test_a_neighbour_claiming_in_the_same_frame_counts_as_riding_for_the_waiting_trace():
+    """As above, but marker 7 comes back in the same frame (trace 7 claims it) instead of riding: the
+    point between marker 5 and trace 7's new point is still left to trace 6."""
+    free, riding = np.array([0, 6, 7]), np.array([5])
+    geom = {"has_l": np.array([False, True, True]), "has_r": np.array([True, False, False]),
+            "adj_l": np.array([False, True, False]), "adj_r": np.array([False, False, False]),
+            "dl": np.array([1.0, SPACING, 2 * SPACING]), "dr": np.array([0.5, 1.0, 1.0]),
+            "pl": np.array([[[0.5, 0.0, 0.0]] * 3]), "pr": np.array([[[0.5, 0.0, 0.0]] * 3]),
+            "radius": np.array([[0.5, 0.25, 0.1]])}
+    pas = _bare_pass([[0.6, 0.03, 0.0], [0.7, 0.0, 0.0]])
+    cost = np.array([[0.4, np.inf], [np.inf, np.inf], [np.inf, 0.1]])
+    pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0], [0.7, 0.01, 0.0]])
+    np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [-1, -1, 1])

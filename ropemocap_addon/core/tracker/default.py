@@ -40,8 +40,9 @@ How a pass works (forward; the backward pass is the same with time reversed):
   new claim with only free traces between) while the trace next to that
   neighbour is left without one; nor a point that a trace getting nothing,
   with at most half its search radius (seen more recently), predicts nearer;
-  nor, with the larger radius, a point within reach of both riding neighbours
-  of a free trace that gets nothing (:meth:`DefaultPass._assign`).
+  nor, with the larger radius, a point within reach of both neighbours (riding,
+  or claiming in the same frame) of a free trace that gets nothing
+  (:meth:`DefaultPass._assign`).
   Offline, two neighbouring traces that claim together and could have each
   other's points take them in the order that keeps the rope's spacing along the
   chain over the next ORDER_SECONDS of their tracklets (:meth:`_order_pairs`: a
@@ -678,7 +679,7 @@ class DefaultPass:
                 if stolen < 0 and geom is not None:
                     stolen = self._taken_from_surer(rows, got, p, pred, geom["radius"][0], allowed)
                 if stolen < 0 and geom is not None:
-                    stolen = self._taken_between(rows, got, p, geom)
+                    stolen = self._taken_between(free, rows, got, p, geom)
                 if stolen < 0 and geom is not None:
                     stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
                 if stolen >= 0:
@@ -718,25 +719,31 @@ class DefaultPass:
                 return r
         return -1
 
-    def _taken_between(self, rows, got, p, geom) -> int:
-        """The row of a claim of a point within reach of both riding neighbours of another free trace
-        m (m - 1 and m + 1 ride) that gets nothing, by a trace whose search radius is the larger; -1 when
-        none. Such a point is marker m come back, even while m's own gates refuse it (a marker that
-        flickers for a few frames leaves m with no velocity to predict by); for another marker to be
-        there the rope would have to fold onto it."""
-        adj = geom["adj_l"] & geom["adj_r"] & (got < 0)
-        waiting = np.flatnonzero(adj)
+    def _taken_between(self, free, rows, got, p, geom) -> int:
+        """The row of a claim of a point within reach of both neighbours of another free trace m that
+        gets nothing (m - 1 and m + 1 each riding, or claiming a point in this frame), by a trace whose
+        search radius is the larger; -1 when none. Such a point is marker m come back, even while m's
+        own gates refuse it (a marker that flickers for a few frames leaves m with no velocity to
+        predict by); for another marker to be there the rope would have to fold onto it."""
+        waiting = np.flatnonzero(got < 0)
         if len(waiting) == 0:
             return -1
+        claimed_at = {int(free[r]): p[i] for i, r in enumerate(rows.tolist())}
         radius = geom["radius"][0]
-        reach_l = geom["dl"][waiting] * (1.0 + self.res.stretch) + self.tol
-        reach_r = geom["dr"][waiting] * (1.0 + self.res.stretch) + self.tol
-        pl, pr = geom["pl"][0, waiting], geom["pr"][0, waiting]
+        stretch = 1.0 + self.res.stretch
+        sides = []  # (row of m, left point, right point, reach left, reach right)
+        for u in waiting.tolist():
+            m = int(free[u])
+            left = geom["pl"][0, u] if geom["adj_l"][u] else claimed_at.get(m - 1)
+            right = geom["pr"][0, u] if geom["adj_r"][u] else claimed_at.get(m + 1)
+            if left is not None and right is not None:
+                sides.append((u, left, right, (self.arc[m] - self.arc[m - 1]) * stretch + self.tol,
+                              (self.arc[m + 1] - self.arc[m]) * stretch + self.tol))
         for i, r in enumerate(rows.tolist()):
-            between = ((np.sum((pl - p[i]) ** 2, axis=1) <= reach_l ** 2)
-                       & (np.sum((pr - p[i]) ** 2, axis=1) <= reach_r ** 2))
-            if np.any(between & (radius[waiting] < radius[r])):
-                return r
+            for u, left, right, reach_l, reach_r in sides:
+                if (radius[u] < radius[r] and np.sum((left - p[i]) ** 2) <= reach_l ** 2
+                        and np.sum((right - p[i]) ** 2) <= reach_r ** 2):
+                    return r
         return -1
 
     def _order_pairs(self, k, free, got, cidx, allowed, geom):
