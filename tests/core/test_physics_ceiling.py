@@ -99,3 +99,17 @@ def test_the_ceiling_runs_on_the_benchmarks_own_gaps(tmp_path, capsys):
     assert cells[1] == "2"  # two marker-gaps, as bench accuracy places them
     exact, markers_forward = float(cells[2]), float(cells[4])
     assert exact < markers_forward
+
+
+def test_the_estimates_come_in_the_order_the_hidden_markers_are_given(swing):
+    """A reversed rope lists its markers' particles in descending order: each estimate column is the
+    particle asked for in that place."""
+    scene, run, fps = swing
+    start = scene.idle_end + 40
+    ascending = scene.rope.marker_particles[[6, 7]]
+    up = physics_ceiling.refill(scene, run, fps, ascending, start, start + 10)
+    down = physics_ceiling.refill(scene, run, fps, ascending[::-1], start, start + 10)
+    for level in physics_ceiling.LEVELS[:2]:
+        np.testing.assert_allclose(down[level], up[level][:, ::-1])
+        truth = run.particles[start:start + 10][:, ascending[::-1]]
+        assert np.linalg.norm(down[level] - truth, axis=2).mean() < 0.005

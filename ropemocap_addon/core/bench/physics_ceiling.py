@@ -14,7 +14,7 @@ hidden stretch when the gap opens at frame a (the last seen frame):
 - ``exact state``: the solver's own positions and velocities of every particle at
   a. Only the hands' and seen markers' motion between frames (Catmull-Rom through
   the frame samples, not their true sub-frame path) is not the truth's.
-- ``seen shape``: the true position of every particle at a-2, a-1, a, as if the
+- ``true shape``: the true position of every particle at a-2, a-1, a, as if the
   whole rope were covered in markers; velocities by the second-order backward
   difference.
 - ``markers, forward`` / ``markers, both ends``: what a capture does carry, the
@@ -51,7 +51,7 @@ from ..errors import CommandError
 from . import accuracy, gaps
 
 #: what the refill knows at the gap's start, in the order of the table's columns
-LEVELS = ("exact state", "seen shape", "markers, forward", "markers, both ends", "captured markers, both ends",
+LEVELS = ("exact state", "true shape", "markers, forward", "markers, both ends", "captured markers, both ends",
           "assimilated, forward", "assimilated, both ends")
 #: how long before the gap (and after it) the assimilated level runs with every marker held (s)
 ASSIMILATE_S = 1.0
@@ -103,7 +103,8 @@ def backward_velocity(shapes, fps: float) -> np.ndarray:
 
 
 def refill(scene, run, fps: float, hidden_particles, start: int, stop: int, captured=None) -> dict:
-    """Each level's (n, h, 3) estimate of the hidden particles over frames start .. stop-1 (metres).
+    """Each level's (n, h, 3) estimate of the hidden particles (h, in the order given) over frames
+    start .. stop-1 (metres).
 
     start/stop: the gap's first hidden frame and the frame just after it (a = start - 1,
     b = stop); every other marker particle and the scene's held particles follow the truth.
@@ -141,11 +142,11 @@ def refill(scene, run, fps: float, hidden_particles, start: int, stop: int, capt
     def run_backward(x0, v0_reversed):
         return simulate_over(backward, x0, v0_reversed, seen_ids)[1:-1][::-1]
 
-    idx = np.array(sorted(hidden))
+    idx = np.array([int(i) for i in hidden_particles])  # the caller's order (a reversed rope's is descending)
     truth_p = run.particles
     out = {}
     out["exact state"] = run_forward(truth_p[a], run.velocities[a])[:, idx]
-    out["seen shape"] = run_forward(truth_p[a], backward_velocity(truth_p[a - 2:a + 1], fps))[:, idx]
+    out["true shape"] = run_forward(truth_p[a], backward_velocity(truth_p[a - 2:a + 1], fps))[:, idx]
     n_frames = len(truth_p)
     w = ((np.arange(start, stop) - a) / (b - a))[:, None, None]
 
