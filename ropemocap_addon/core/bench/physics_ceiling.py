@@ -118,14 +118,13 @@ def refill(scene, run, fps: float, hidden_particles, start: int, stop: int, capt
     a, b = start - 1, stop
     forward = np.arange(a, b + 1)
     backward = forward[::-1]
-    pinned = {(k if k >= 0 else n_p + k) for k in scene.pins}
+    pin_paths = {(k if k >= 0 else n_p + k): np.asarray(path) for k, path in scene.pins.items()}
+    pinned = set(pin_paths)
     all_markers = {int(i) for i in params.marker_particles}
 
     def simulate_over(frames, x0, v0, held_ids, final_velocity=False):
         """resume() over the consecutive frames (ascending: forward in time; descending: backward)."""
-        paths = {}
-        for k, path in scene.pins.items():
-            paths[k if k >= 0 else n_p + k] = np.asarray(path)[frames]
+        paths = {i: path[frames] for i, path in pin_paths.items()}
         for i in held_ids:
             paths.setdefault(i, run.particles[frames, i])
         colliders = None if scene.colliders is None else (scene.colliders[0][frames], scene.colliders[1])

@@ -258,8 +258,7 @@ class DefaultPass:
             if ok_i and not ok_j:
                 return j
             if ok_j and ok_i and k is not None and not self.res.online:
-                frames = k + step * np.arange(self.order_window)
-                frames = frames[(frames >= 0) & (frames < self.n_frames)]
+                frames = self._window_ahead(k, step)
                 breaks_j = self._link_breaks(j, int(riding[cj - 1]), lim_j, frames)
                 breaks_i = self._link_breaks(i, int(riding[ci + 1]), lim_i, frames)
                 if breaks_j and not breaks_i:
@@ -268,6 +267,11 @@ class DefaultPass:
                     return i
         cj, ci = self.claim_k[j] * step, self.claim_k[i] * step
         return j if cj > ci else i
+
+    def _window_ahead(self, k: int, step: int) -> np.ndarray:
+        """The frames k, k + step, ... over ORDER_SECONDS in the pass direction, within the take."""
+        frames = k + step * np.arange(self.order_window)
+        return frames[(frames >= 0) & (frames < self.n_frames)]
 
     def _link_breaks(self, j: int, n: int, limit: float, frames: np.ndarray) -> bool:
         """Do the tracklets riding traces j and n ride now ever lie more than `limit` apart at `frames`
@@ -767,8 +771,7 @@ class DefaultPass:
         rows = np.flatnonzero(claimed)
         tl = self.tl
         step = self.step
-        frames = k + step * np.arange(self.order_window)
-        frames = frames[(frames >= 0) & (frames < self.n_frames)]
+        frames = self._window_ahead(k, step)
         track = np.full(n, -1, dtype=np.int64)
         track[rows] = tl.point_tracklet[cidx[got[rows]]]
 
