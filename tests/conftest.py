@@ -6,13 +6,16 @@ from pathlib import Path
 
 import pytest
 
-#: The real capture files live beside the clone (../shared/data), never inside it.
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+#: The small real capture files the tests read, kept in the repository (see tests/data/README.md)
+#: so that a fresh clone with nothing beside it runs every test.
+TEST_DATA = Path(__file__).resolve().parent / "data"
 
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    """Path to ../shared/data (real exports); skips with the reason when the folder is absent."""
-    if not SHARED_DATA.is_dir():
-        pytest.skip(f"real capture files not found at {SHARED_DATA} (expected ../shared/data beside the clone)")
-    return SHARED_DATA
+    """Path to tests/data (real exports with their licences). It is part of every checkout, so a
+    missing folder is a broken clone: fail loudly rather than skip."""
+    if not TEST_DATA.is_dir():
+        pytest.fail(f"real capture files not found at {TEST_DATA}: the checkout is incomplete "
+                    "(tests/data is part of the repository)")
+    return TEST_DATA

@@ -5,7 +5,7 @@
 Writes, per scenario, SCENARIO.csv (Motive 1.23 wide CSV, millimetres),
 SCENARIO.truth.npz and SCENARIO.bvh (the character's skeleton; not for the
 hybrid), then sample_sessions/README.md with one table row per session. The
-hybrid reads ../shared/data/ezc3d/Vicon.c3d (or $ROPEMOCAP_VICON_C3D) and is
+hybrid reads tests/data/ezc3d/Vicon.c3d (or $ROPEMOCAP_VICON_C3D) and is
 skipped with a message when the file is absent.
 """
 
@@ -66,7 +66,7 @@ README_TAIL = """
 `vicon_hybrid` combines the real body markers of `Vicon.c3d` from pyomeca/ezc3d (MIT licence, which allows
 derivatives such as this generated file; copyright the ezc3d authors) with a simulated 1.5 m rope held just
 beyond the right index-knuckle marker. The file itself is not in this repository: the generator reads it from
-`../shared/data/ezc3d/Vicon.c3d` (or `$ROPEMOCAP_VICON_C3D`). The capture starts mid-motion, so its first frame is
+`tests/data/ezc3d/Vicon.c3d` (or `$ROPEMOCAP_VICON_C3D`). The capture starts mid-motion, so its first frame is
 held for 0.6 s in front of it (frames 0-59; the file's frames follow from frame 60).
 """
 

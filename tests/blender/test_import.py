@@ -2,7 +2,7 @@
 
 Expected positions are worked out here by hand from the documented conversion
 (Y-up (x, y, z) -> Z-up (x, -z, y), times metres per file unit), not with
-core.units, and the real files' facts come from ../shared/data/README.md.
+core.units, and the real files' facts come from tests/data/README.md.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ if importlib.util.find_spec("bpy") is not None:
 
     from ropemocap_addon.blender import anim_keys, import_session, session_store, tags
 
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"  # the real exports kept in the repository
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_sessions"
 
 
@@ -191,7 +191,7 @@ def test_operator_reports_unreadable_file_and_changes_nothing(clean_scene, tmp_p
 
 # --- real files ---------------------------------------------------------------------------------------
 
-#: file -> (fragments with samples, frames, fps) from ../shared/data/README.md (None: not stated there)
+#: file -> (fragments with samples, frames, fps) from tests/data/README.md (None: not stated there)
 REAL_FILES = {
     "optitrack-motive-file-converter/test_markers_enabled.csv": (18, 1353, 360),
     "hmv-s16/sample_optitrack_take.csv": (None, 250, 120),
@@ -203,7 +203,7 @@ REAL_FILES = {
 
 def _need(path):
     if not path.exists():
-        pytest.fail(f"missing test data {path}: the shared data folder ../shared/data is required")
+        pytest.fail(f"missing test data {path}: tests/data is part of the repository (incomplete checkout?)")
 
 
 def _read(path):

@@ -1,4 +1,4 @@
-"""The real-data hybrid reads ezc3d's Vicon.c3d (from ../shared/data) and holds the rope in its hand."""
+"""The real-data hybrid reads ezc3d's Vicon.c3d (kept in tests/data) and holds the rope in its hand."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,7 @@ from ropemocap_addon.core.synth.hybrid import HAND_MARKER, HOLD_S, vicon_path
 
 VICON = vicon_path()
 pytestmark = pytest.mark.skipif(not VICON.is_file(), reason=f"real capture not found: {VICON} "
-                                "(the shared data folder ../shared/data is absent)")
+                                "($ROPEMOCAP_VICON_C3D names a missing file?)")
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from ropemocap_addon.core.tracker.selection import AUTO_MIN_CONFIDENCE, detect_r
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_sessions"
-DATA = ROOT.parent / "shared" / "data"
+DATA = ROOT / "tests" / "data"
 SPACING = 0.2  # m
 
 
@@ -245,8 +245,6 @@ REAL = ["ezc3d/Vicon.c3d", "ezc3d/Qualisys.c3d", "optitrack-motive-file-converte
 @pytest.mark.parametrize("rel", REAL)
 def test_real_captures_without_a_rope_are_refused(rel):
     path = DATA / rel
-    if not path.exists():
-        pytest.skip(f"{path} is missing: the shared real-data folder is needed for this test")
     session = formats.read(path)
     window = resolve(TrackParams(), session.fps, session.metres_per_unit, session.n_frames).init_window
     for k in np.linspace(0, session.n_frames - window, 4).astype(int).tolist():

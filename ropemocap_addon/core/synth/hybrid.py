@@ -2,7 +2,7 @@
 
 The body markers are the 51 real markers of ezc3d's ``Vicon.c3d`` (100 Hz,
 580 frames, millimetres, Z up; MIT licence, pyomeca/ezc3d), read at generation
-time with the ``c3d`` package; nothing of the file is stored in this project.
+time with the ``c3d`` package from the copy the tests use (tests/data/ezc3d/).
 The capture starts mid-motion, so the first frame is held for ``HOLD_S``
 seconds in front of it: the idle stretch where the rope lies still on the
 floor beside the resting hand. The rope's end is held just beyond the index
@@ -21,8 +21,8 @@ from ..errors import CommandError
 from .rope import RopeParams, settle_shape
 from .scenarios import Scene
 
-#: where the shared real captures live, relative to the repository root
-DEFAULT_VICON = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "ezc3d" / "Vicon.c3d"
+#: the real capture kept with the tests (tests/data/README.md), relative to the repository root
+DEFAULT_VICON = Path(__file__).resolve().parents[3] / "tests" / "data" / "ezc3d" / "Vicon.c3d"
 #: environment variable naming another copy of Vicon.c3d
 VICON_ENV = "ROPEMOCAP_VICON_C3D"
 HAND_MARKER = "Daphnee:INDEX"
@@ -35,7 +35,7 @@ OCCLUDER_RADIUS_M = 0.04
 
 
 def vicon_path(path=None) -> Path:
-    """The Vicon.c3d to read: `path`, else $ROPEMOCAP_VICON_C3D, else ../shared/data/ezc3d/Vicon.c3d."""
+    """The Vicon.c3d to read: `path`, else $ROPEMOCAP_VICON_C3D, else tests/data/ezc3d/Vicon.c3d."""
     return Path(path or os.environ.get(VICON_ENV) or DEFAULT_VICON)
 
 
