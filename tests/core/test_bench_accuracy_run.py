@@ -54,7 +54,7 @@ def _offset_tracker(session, truth, kwargs):
 
 @needs_sample
 def test_a_tracker_7_mm_off_scores_7_mm_on_every_gap(monkeypatch):
-    monkeypatch.setattr(accuracy, "_tracker_result", _offset_tracker)
+    monkeypatch.setattr(accuracy, "track_on_truth", _offset_tracker)
     session, truth = accuracy.load_sample(SAMPLE)
     res = accuracy.run_session("vicon_hybrid", session, truth, lengths=(10, 40), markers_held=(1, 3), per_case=2,
                                log=lambda s: None)

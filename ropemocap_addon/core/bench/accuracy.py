@@ -180,11 +180,17 @@ def load_sample(path: Path):
 # --- one session -------------------------------------------------------------------
 
 
-def _tracker_result(session: Session, truth, kwargs: dict):
+def track_on_truth(session: Session, truth, kwargs: dict):
+    """The tracker run as the `track` command runs it: the rope's names at the init frame, TrackParams(**kwargs)."""
     from ..tracker import RopeSelection, TrackParams, track
 
     selection = RopeSelection(kind="ids", names=list(truth.rope_names_at_idle))
     return track(session, selection, int(truth.idle_frame), TrackParams(**kwargs))
+
+
+def first_gap_index(truth) -> int:
+    """Gaps start after the idle stretch and after the init frame (a random take's init frame may be later)."""
+    return max(int(truth.idle_end_index), truth.idle_index) + 1
 
 
 def _baseline_fill(method: str, dense: np.ndarray, gap: gaps.Gap, j: int) -> np.ndarray | None:
@@ -204,24 +210,52 @@ def _baseline_fill(method: str, dense: np.ndarray, gap: gaps.Gap, j: int) -> np.
 def run_session(name: str, session: Session, truth, lengths, markers_held, per_case: int, seed: int = 0,
                 log=print) -> SessionResult:
     """Hold back gaps in `session`, fill them with every method, score; then score labelling."""
+    result = SessionResult(name=name, fps=float(session.fps))
+    cases = [(k, n) for k in markers_held for n in lengths]
+    result.records, result.runs = run_gaps(name, session, truth, cases, per_case, TRACKERS, seed, result.notes, log)
+
+    log(f"  {name}: labelling on the untouched session")
+    frame_of = session.point_frame_index
+    for m, kwargs in TRACKERS.items():
+        try:
+            res = track_on_truth(session, truth, kwargs)
+        except Exception as exc:
+            result.notes.append(f"{name}: {m} failed on the untouched session: {type(exc).__name__}: {exc}")
+            result.labelling[m] = None
+            continue
+        result.labelling[m] = labelling.labelling_scores(
+            res.rope, res.rope_status, res.rope_point_index, res.point_trace, frame_of, truth.point_kind,
+            truth.point_marker, truth.rope, truth.idle_index, session.metres_per_unit)
+    return result
+
+
+def run_gaps(name: str, session: Session, truth, cases, per_case: int, trackers: dict, seed: int = 0,
+             notes: list | None = None, log=print) -> tuple[list[GapRecord], int]:
+    """Hold back `per_case` gaps of every (k markers, n frames) case in `session` and fill them with the
+    baselines and every tracker of `trackers` (name -> TrackParams keyword arguments).
+
+    Returns (one GapRecord per method and held-back marker-gap, tracker runs); what went wrong is
+    appended to `notes`.
+    """
+    notes = [] if notes is None else notes
+    methods = BASELINES + tuple(trackers)
+    records: list[GapRecord] = []
     mm = session.metres_per_unit * 1000.0
     n_rope = truth.rope.shape[1]
     frame_of = session.point_frame_index
     alone = gaps.rope_point_table(frame_of, truth.point_kind, truth.point_marker, truth.point_merged,
                                   session.n_frames, n_rope, alone=True)
-    cases = [(k, n) for k in markers_held for n in lengths]
-    first = int(truth.idle_end_index) + 1
     rng = np.random.default_rng(seed)
-    runs = gaps.plan_runs(alone >= 0, session.fps, first, cases, per_case, rng, SEPARATION_S, CONTEXT_FRAMES)
-    result = SessionResult(name=name, fps=float(session.fps), runs=len(runs))
+    runs = gaps.plan_runs(alone >= 0, session.fps, first_gap_index(truth), cases, per_case, rng, SEPARATION_S,
+                          CONTEXT_FRAMES)
     placed = {c: 0 for c in cases}
     for run in runs:
         for g in run:
             placed[(g.n_markers, g.length)] += 1
     short = [f"{k} x {n} ({c})" for (k, n), c in placed.items() if c < per_case]
     if short:
-        result.notes.append(f"{name}: fewer than {per_case} gaps could be placed for markers x frames (placed): "
-                            + ", ".join(short))
+        notes.append(f"{name}: fewer than {per_case} gaps could be placed for markers x frames (placed): "
+                     + ", ".join(short))
 
     for i, run in enumerate(runs):
         log(f"  {name}: run {i + 1}/{len(runs)}, {len(run)} gaps")
@@ -232,17 +266,17 @@ def run_session(name: str, session: Session, truth, lengths, markers_held, per_c
         table = gaps.rope_point_table(gapped.point_frame_index, kind, marker, merged, gapped.n_frames, n_rope,
                                       alone=False)
         dense = np.where((table >= 0)[..., None], gapped.points[np.maximum(table, 0)].astype(np.float64), np.nan)
-        estimates = {m: {} for m in METHODS}
+        estimates = {m: {} for m in methods}
         edges = {}  # (tracker, gap, marker) -> errors at the frames around the gap
         for g in run:
             for j in g.markers:
                 for m in BASELINES:
                     estimates[m][(g, j)] = _baseline_fill(m, dense, g, j)
-        for m, kwargs in TRACKERS.items():
+        for m, kwargs in trackers.items():
             try:
-                res = _tracker_result(gapped, truth, kwargs)
+                res = track_on_truth(gapped, truth, kwargs)
             except Exception as exc:  # the tracker is scored, not debugged, here: a crash loses the run's gaps
-                result.notes.append(f"{name}: {m} failed on run {i + 1}: {type(exc).__name__}: {exc}")
+                notes.append(f"{name}: {m} failed on run {i + 1}: {type(exc).__name__}: {exc}")
                 for g in run:
                     for j in g.markers:
                         estimates[m][(g, j)] = None
@@ -256,27 +290,15 @@ def run_session(name: str, session: Session, truth, lengths, markers_held, per_c
                         around = [g.start - 1, g.stop]
                         e = gap_errors_mm(res.rope[around, r], truth.rope[around, j], mm)
                         edges[(m, g, j)] = (float(e[0]), float(e[1]))
-        for m in METHODS:
+        for m in methods:
             for (g, j), est in estimates[m].items():
                 err = gap_errors_mm(est, truth.rope[g.start:g.stop, j], mm)
-                result.records.append(GapRecord(
+                records.append(GapRecord(
                     session=name, method=m, n_markers=g.n_markers, length=g.length, marker=j,
                     first_marker=g.first_marker,
                     start_frame=int(session.frame_numbers[g.start]), errors_mm=err, lost=is_lost(err),
                     edge_mm=edges.get((m, g, j))))
-
-    log(f"  {name}: labelling on the untouched session")
-    for m, kwargs in TRACKERS.items():
-        try:
-            res = _tracker_result(session, truth, kwargs)
-        except Exception as exc:
-            result.notes.append(f"{name}: {m} failed on the untouched session: {type(exc).__name__}: {exc}")
-            result.labelling[m] = None
-            continue
-        result.labelling[m] = labelling.labelling_scores(
-            res.rope, res.rope_status, res.rope_point_index, res.point_trace, frame_of, truth.point_kind,
-            truth.point_marker, truth.rope, truth.idle_index, session.metres_per_unit)
-    return result
+    return records, len(runs)
 
 
 def _run_path(path: Path, lengths, markers_held, per_case: int, seed: int) -> SessionResult | str:

@@ -9,6 +9,8 @@ BENCHMARKS = {
     "read": ("ropemocap_addon.core.bench.read_bench", "reader throughput and memory vs pandas.read_csv"),
     "track": ("ropemocap_addon.core.bench.track_bench", "tracker frames/s and peak memory on long takes"),
     "accuracy": ("ropemocap_addon.core.bench.accuracy", "gap-repair error and labelling vs baselines"),
+    "generalise": ("ropemocap_addon.core.bench.generalise",
+                   "the tracker on random takes it was not tuned on (held-out seeds 10000-10099)"),
     "ceiling": ("ropemocap_addon.core.bench.physics_ceiling",
                 "what the sample sessions' own physics can refill, knowing more than a capture"),
     "import": ("ropemocap_addon.blender.bench_import", "Blender import speed vs keyframe_insert (needs bpy)"),

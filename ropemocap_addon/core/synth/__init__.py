@@ -10,6 +10,8 @@ system (:mod:`.corruption`). Entry points:
   take before corruption (metres, Y up), e.g. to corrupt it several ways with ``generate.package``
 - ``write_bvh(skeleton_motion, path, units="m")`` for ``truth.skeleton``
 - ``Truth.load(path)`` for a saved ``.truth.npz``
+- ``random_take.generate_random(seed) -> (Session, Truth)``: a take with everything drawn from the seed
+  (rope, frame rate, units, motion, init frame, corruption), for ``bench generalise``
 """
 
 from .bvh import write_bvh

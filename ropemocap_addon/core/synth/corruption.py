@@ -79,12 +79,14 @@ class Capture:
 
 
 def corrupt(true_pos, n_rope: int, occ_centres, occ_radii, fps: float, params: Corruption, seed: int,
-            protect_frames=(), salt: int = 0) -> Capture:
+            protect_frames=(), salt: int = 0, hidden=None) -> Capture:
     """Corrupt true marker paths (F, M, 3) metres (rope markers are the first `n_rope`).
 
     `protect_frames`: frame indices where every marker stays visible and unmerged and no
     ghost appears (the init frame: an animator picks a clean frame to start on).
     `salt` (e.g. a hash of the scenario name) keeps equal seeds of different takes apart.
+    `hidden`: optional (F, M) bool samples hidden on purpose, on top of the random effects
+    (protect_frames still win), e.g. markers hidden just around the init frame.
     """
     true_pos = np.asarray(true_pos, dtype=np.float64)
     n_frames, n_markers = true_pos.shape[:2]
@@ -95,6 +97,8 @@ def corrupt(true_pos, n_rope: int, occ_centres, occ_radii, fps: float, params: C
     visible = exists & ~_random_dropouts(rng["drop"], n_frames, n_markers, params)
     if params.occlusion and n_rope and occ_centres is not None and len(occ_radii):
         visible[:, :n_rope] &= ~_occluded(true_pos[:, :n_rope], occ_centres, occ_radii, params)
+    if hidden is not None:
+        visible &= ~np.asarray(hidden, dtype=bool)
     protect = np.zeros(n_frames, dtype=bool)
     protect[list(protect_frames)] = True
     visible[protect] = exists[protect]

@@ -62,14 +62,18 @@ def generate(scenario: str, seed: int = 0, fps: float = 120.0, seconds: float | 
 def package(scenario: str, scene: Scene, run, fps: float, seed: int, units: str, corruption: Corruption):
     """Corrupt a simulated take and build its Session and Truth."""
     rope_true = run.markers
-    idle_index = scene.idle_end // 2
+    idle_index = scene.idle_end // 2 if scene.init_index is None else int(scene.init_index)
     reversed_rope = bool(rope_true[idle_index, 0, 1] < rope_true[idle_index, -1, 1])
     if reversed_rope:  # rope order: index 0 is the end that is higher at the idle frame
         rope_true = rope_true[:, ::-1]
     n_rope = rope_true.shape[1]
     true_pos = np.concatenate([rope_true, scene.character], axis=1)
+    hidden = None
+    if scene.hidden_rope is not None:
+        hidden = np.zeros(true_pos.shape[:2], dtype=bool)  # (F, M): rope markers first, in rope order
+        hidden[:, :n_rope] = scene.hidden_rope[:, ::-1] if reversed_rope else scene.hidden_rope
     cap = corrupt(true_pos, n_rope, scene.occluder_centres, scene.occluder_radii, fps, corruption, seed,
-                  protect_frames=[idle_index], salt=zlib.crc32(scenario.encode()))
+                  protect_frames=[idle_index], salt=zlib.crc32(scenario.encode()), hidden=hidden)
 
     numbers = np.unique(cap.fragment_number)
     names = [f"Unlabeled {n}" for n in numbers.tolist()]
@@ -92,7 +96,9 @@ def package(scenario: str, scene: Scene, run, fps: float, seed: int, units: str,
     if sorted(rope_at_idle) != list(range(n_rope)):
         raise RuntimeError("internal error: the idle frame must show every rope marker once")
 
-    spacing = np.full(n_rope - 1, scene.rope.marker_spacing_m)
+    spacing = scene.rope.marker_spacings_m
+    if reversed_rope:
+        spacing = spacing[::-1].copy()
     metadata = {"holders": scene.holders, "notes": scene.notes, "rope_reversed": reversed_rope,
                 "rope_markers": n_rope, "rope_particles": scene.rope.n_particles,
                 "idle_seconds": (scene.idle_end + 1) / fps, "axes": "Motive: right-handed, Y up, floor y = 0",

@@ -39,7 +39,7 @@ class RopeParams:
 
     #: total length, end particle to end particle
     length_m: float = 2.8
-    #: reflective-tape markers along the rope (marker j sits mid-way in its 1/R share)
+    #: reflective-tape markers along the rope (marker j sits mid-way in its 1/R share unless marker_arcs_m)
     n_markers: int = 14
     #: particles per marker spacing (even, so markers fall on particles)
     particles_per_marker: int = 4
@@ -64,6 +64,9 @@ class RopeParams:
     max_pin_step_fraction: float = 0.15
     #: recorded frames keep every segment within this relative error of its rest length
     stretch_tolerance: float = 0.004
+    #: (R,) increasing arc lengths (m) of the markers from end 0, for a rope taped unevenly (a marker then
+    #: sits between two particles, interpolated along their segment); None: evenly, on particles
+    marker_arcs_m: tuple | None = None
 
     @property
     def n_particles(self) -> int:
@@ -75,7 +78,9 @@ class RopeParams:
 
     @property
     def marker_particles(self) -> np.ndarray:
-        """(R,) int64: particle index of each marker (marker j at (j + 1/2) * L / R)."""
+        """(R,) int64: particle index of each marker (marker j at (j + 1/2) * L / R); evenly taped ropes only."""
+        if self.marker_arcs_m is not None:
+            raise ValueError("an unevenly taped rope has its markers between particles: use markers_of")
         k = self.particles_per_marker
         if k % 2:
             raise ValueError("particles_per_marker must be even so markers sit on particles")
@@ -83,8 +88,25 @@ class RopeParams:
 
     @property
     def marker_spacing_m(self) -> float:
-        """Arc length between consecutive markers (m)."""
+        """Mean arc length between consecutive markers (m) (the spacing itself when evenly taped)."""
         return self.length_m / self.n_markers
+
+    @property
+    def marker_spacings_m(self) -> np.ndarray:
+        """(R - 1,) float64 arc length between consecutive markers (m)."""
+        if self.marker_arcs_m is None:
+            return np.full(self.n_markers - 1, self.marker_spacing_m)
+        return np.diff(np.asarray(self.marker_arcs_m, dtype=np.float64))
+
+    def markers_of(self, particles: np.ndarray) -> np.ndarray:
+        """(..., R, 3) marker positions from (..., P, 3) particle positions."""
+        if self.marker_arcs_m is None:
+            return particles[..., self.marker_particles, :]
+        # segments are straight in the model, so a marker between two particles is on the line between them
+        along = np.asarray(self.marker_arcs_m, dtype=np.float64) / self.segment_m
+        i = np.clip(np.floor(along).astype(np.int64), 0, self.n_particles - 2)
+        u = (along - i)[:, None]
+        return particles[..., i, :] * (1.0 - u) + particles[..., i + 1, :] * u
 
 
 @dataclass
@@ -103,7 +125,7 @@ class RopeRun:
     @property
     def markers(self) -> np.ndarray:
         """(F, R, 3) float64 marker positions (metres)."""
-        return self.particles[:, self.params.marker_particles]
+        return self.params.markers_of(self.particles)
 
 
 def catmull_rom(samples: np.ndarray, frame: np.ndarray) -> np.ndarray:

@@ -59,11 +59,17 @@ class Scene:
     notes: str = ""
     #: more facts for Truth.metadata (JSON-able), e.g. the hybrid's source file
     extra: dict = field(default_factory=dict)
+    #: frame index of the init frame (every rope marker is written alone there); None: the middle of the
+    #: idle stretch. The random takes put it elsewhere too, e.g. while the rope moves
+    init_index: int | None = None
+    #: (F, R) bool rope marker samples hidden on purpose (simulation's marker order), e.g. around the
+    #: init frame; None: only the capture's own effects hide markers
+    hidden_rope: np.ndarray | None = None
 
 
 # --- the standing body ------------------------------------------------------------------------
 
-def _standing(t):
+def standing_targets(t):
     """Body-frame targets of a person standing still, arms hanging (F-shaped arrays)."""
     f = len(t)
     ones = np.ones(f)
@@ -84,7 +90,8 @@ def _elbow_poles(f, yaw):
     return out
 
 
-def _plan(t, root_local, wrists, ankles, root_xz=None, yaw=None, lean=None, hand_flex=None) -> BodyPlan:
+def body_plan(t, root_local, wrists, ankles, root_xz=None, yaw=None, lean=None, hand_flex=None) -> BodyPlan:
+    """A BodyPlan from body-frame targets (F, 3) and the body's path on the floor (root_xz (F, 2), yaw (F,))."""
     f = len(t)
     root_xz = np.zeros((f, 2)) if root_xz is None else root_xz
     yaw = np.zeros(f) if yaw is None else yaw
@@ -110,8 +117,8 @@ def _grip(rot, pos, side: str, offsets=None) -> np.ndarray:
     return attach(rot, pos, side + "Hand", (offsets or GRIP_OFFSETS)[side + "Hand"])
 
 
-def _finish(t, plan, fps, rope, pins_by_side, initial_fn, idle_end, holders, notes="", fixed_pins=None,
-            grip_offsets=None):
+def finish_scene(t, plan, fps, rope, pins_by_side, initial_fn, idle_end, holders, notes="", fixed_pins=None,
+                 grip_offsets=None):
     """Build the motion, the marker set, the occluders and the pins of a skeleton scenario."""
     motion = build_motion(plan, fps)
     rot, pos = motion.world()
@@ -135,7 +142,7 @@ def _idle_end(t):
 def jump_rope(t, fps, rng):
     """Both hands turn a 2.8 m rope over the head and under the feet; the body hops each turn."""
     f = len(t)
-    base = _standing(t)
+    base = standing_targets(t)
     rate = JUMP_RATE_HZ * (1 + 0.04 * rng.uniform(-1, 1))  # turns per second
     start = IDLE_S + 0.3
     # hands start at the bottom of their circles (phase pi) and turn forward:
@@ -159,15 +166,15 @@ def jump_rope(t, fps, rng):
     root = base["root"].copy()
     root[:, 1] += hop - 0.025 * np.clip(-np.cos(hop_phase), 0, None) * hop_on
     ankles = {s: a + np.stack([0 * t, hop, 0 * t], 1) for s, a in base["ankle"].items()}
-    plan = _plan(t, root, wrists, ankles, lean=np.full(f, 0.05))
+    plan = body_plan(t, root, wrists, ankles, lean=np.full(f, 0.05))
     rope = RopeParams(length_m=2.8, n_markers=14, bend_compliance=0.02, drag_per_s=0.12)
 
     def initial(pins):
         return settle_shape(rope, pins[0][0], [0, 0, -1], end=pins[-1][0])
 
-    return _finish(t, plan, fps, rope, {0: "Left", -1: "Right"}, initial, _idle_end(t),
-                   {"end0": "LeftHand handle", "end1": "RightHand handle"},
-                   notes=f"jump rope with 12 cm handles, {rate:.2f} turns/s", grip_offsets=HANDLE_OFFSETS)
+    return finish_scene(t, plan, fps, rope, {0: "Left", -1: "Right"}, initial, _idle_end(t),
+                        {"end0": "LeftHand handle", "end1": "RightHand handle"},
+                        notes=f"jump rope with 12 cm handles, {rate:.2f} turns/s", grip_offsets=HANDLE_OFFSETS)
 
 
 #: jump rope tempo (turns per second) and how far (radians of hand phase) the hop trails the hands' top
@@ -178,7 +185,7 @@ JUMP_HOP_LAG_RAD = np.radians(195.0)  # measured: the rope passes under the feet
 def ribbon_swing(t, fps, rng):
     """One hand swings a 2.5 m rope (other end free): side circles, figure eights, overhead lasso."""
     f = len(t)
-    base = _standing(t)
+    base = standing_targets(t)
     k = 1 + 0.05 * rng.uniform(-1, 1)
     idle = np.tile([-0.55, 1.30, 0.28], (f, 1))
     tt = t - (IDLE_S + 0.8)
@@ -196,20 +203,20 @@ def ribbon_swing(t, fps, rng):
     active = w0[:, None] * side_circle + w1[:, None] * figure8 + w2[:, None] * lasso
     right = blend(idle, active, smoothstep(t, IDLE_S, IDLE_S + 0.8))
     wrists = {"Left": base["wrist"]["Left"], "Right": right}
-    plan = _plan(t, base["root"], wrists, base["ankle"])
+    plan = body_plan(t, base["root"], wrists, base["ankle"])
     rope = RopeParams(length_m=2.5, n_markers=14, bend_compliance=1.5, drag_per_s=0.25)
 
     def initial(pins):
         return settle_shape(rope, pins[0][0], [-1, 0, 0.3])
 
-    return _finish(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
-                   {"end0": "RightHand", "end1": "free"}, notes="ribbon swing")
+    return finish_scene(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
+                        {"end0": "RightHand", "end1": "free"}, notes="ribbon swing")
 
 
 def hook_pickup(t, fps, rng):
     """The rope hangs from a hook at rest; the right hand takes it off the hook and swings it."""
     f = len(t)
-    base = _standing(t)
+    base = standing_targets(t)
     t_reach0, t_reach1, t_grab = IDLE_S + 0.5, IDLE_S + 1.5, IDLE_S + 1.8
     reach = np.tile([-0.22, 1.72, 0.42], (f, 1))
     tt = t - (t_grab + 0.6)
@@ -221,7 +228,7 @@ def hook_pickup(t, fps, rng):
     right = blend(right, lift, smoothstep(t, t_grab, t_grab + 0.3))
     right = blend(right, swing, smoothstep(t, t_grab + 0.3, t_grab + 1.2))
     wrists = {"Left": base["wrist"]["Left"], "Right": right}
-    plan = _plan(t, base["root"], wrists, base["ankle"])
+    plan = body_plan(t, base["root"], wrists, base["ankle"])
     rope = RopeParams(length_m=2.5, n_markers=14, bend_compliance=1.5, drag_per_s=0.25)
     grab_frame = int(np.searchsorted(t, t_grab))
 
@@ -235,15 +242,15 @@ def hook_pickup(t, fps, rng):
     def initial(pins):
         return settle_shape(rope, pins[0][0], [0.2, 0, 1])
 
-    scene = _finish(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
-                    {"end0": "hook, then RightHand", "end1": "free"},
-                    notes=f"hook pickup, grabbed at {t_grab:.1f} s", fixed_pins=hook_then_hand)
+    scene = finish_scene(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
+                         {"end0": "hook, then RightHand", "end1": "free"},
+                         notes=f"hook pickup, grabbed at {t_grab:.1f} s", fixed_pins=hook_then_hand)
     return scene
 
 
 def whip(t, fps, rng):
     """Overhead whip cracks: wind up over the shoulder, snap forward and down, every ~1.7 s."""
-    base = _standing(t)
+    base = standing_targets(t)
     period = 1.7 * (1 + 0.04 * rng.uniform(-1, 1))
     idle = np.array([-0.22, 0.95, 0.35])
     # one crack: (time within the cycle, body-frame wrist position)
@@ -256,14 +263,14 @@ def whip(t, fps, rng):
     right = np.where((tt > 0)[:, None], cycle, idle)
     wrists = {"Left": base["wrist"]["Left"], "Right": right}
     lean = 0.15 * np.exp(-(((u - 1.0) / 0.25) ** 2)) * (tt > 0)
-    plan = _plan(t, base["root"], wrists, base["ankle"], lean=lean)
+    plan = body_plan(t, base["root"], wrists, base["ankle"], lean=lean)
     rope = RopeParams(length_m=2.5, n_markers=14, bend_compliance=0.15, drag_per_s=0.3, max_substeps=48)
 
     def initial(pins):
         return settle_shape(rope, pins[0][0], [-0.1, 0, 1])
 
-    return _finish(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
-                   {"end0": "RightHand", "end1": "free"}, notes=f"whip, a crack every {period:.2f} s")
+    return finish_scene(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
+                        {"end0": "RightHand", "end1": "free"}, notes=f"whip, a crack every {period:.2f} s")
 
 
 def floor_drag(t, fps, rng):
@@ -280,22 +287,22 @@ def floor_drag(t, fps, rng):
     step_period = 1.0
     walk_ph = phase_from_rate(t, np.where(speed > 1e-3, 1.0 / step_period, 0.0))
     root = np.stack([0 * t, HIPS_HEIGHT_M - 0.06 + 0.012 * np.cos(2 * walk_ph) * (speed / 0.8), 0 * t], 1)
-    ankles = _walk_feet(t, root_xz, yaw, walk_ph)
+    ankles = walk_feet(t, root_xz, yaw, walk_ph)
     f_swing = np.sin(walk_ph) * (speed / 0.8)
     wrists = {"Left": np.stack([np.full(f, 0.21), np.full(f, 0.86), 0.04 - 0.15 * f_swing], 1),
               "Right": np.tile([-0.30, 0.80, -0.08], (f, 1))}
-    plan = _plan(t, root, wrists, ankles, root_xz=root_xz, yaw=yaw, lean=np.full(f, 0.06))
+    plan = body_plan(t, root, wrists, ankles, root_xz=root_xz, yaw=yaw, lean=np.full(f, 0.06))
     plan.ankle_targets = ankles  # already world
     rope = RopeParams(length_m=2.8, n_markers=14, bend_compliance=1.5, drag_per_s=0.3, friction=0.5)
 
     def initial(pins):
         return settle_shape(rope, pins[0][0], [-0.2, 0, -1])
 
-    return _finish(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
-                   {"end0": "RightHand", "end1": "free"}, notes="walks a 2 m radius circle dragging the rope")
+    return finish_scene(t, plan, fps, rope, {0: "Right"}, initial, _idle_end(t),
+                        {"end0": "RightHand", "end1": "free"}, notes="walks a 2 m radius circle dragging the rope")
 
 
-def _walk_feet(t, root_xz, yaw, walk_ph):
+def walk_feet(t, root_xz, yaw, walk_ph):
     """World ankle targets (F, 3) per side: planted during stance, a lifted arc in between.
 
     One gait cycle per 2 pi of `walk_ph`; the left foot is planted around phase 0, the

@@ -44,7 +44,8 @@ class Truth:
     #: (F, K, 3) float64 true body markers (NaN where a real marker is missing)
     character: np.ndarray
     character_names: list
-    #: a file frame number inside the idle stretch where every rope marker is written alone
+    #: the init frame: a file frame number where every rope marker is written alone; inside the idle
+    #: stretch for the scenarios (a random take may put it where the rope already moves)
     idle_frame: int
     #: fragment names of the rope points at the idle frame, in rope order
     rope_names_at_idle: list
@@ -63,6 +64,9 @@ class Truth:
     metadata: dict = field(default_factory=dict)
     #: the character's skeleton (metres, Y up) for a BVH; None for the hybrid
     skeleton: SkeletonMotion | None = None
+    #: (F, R) bool: a written point is rope marker j at frame f (alone, or the merge point given to it);
+    #: the random takes record it, None elsewhere (derive it from the points with `rope_seen_table`)
+    rope_seen: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -89,6 +93,8 @@ class Truth:
             "fragment_marker": np.asarray(self.fragment_marker if self.fragment_marker is not None else [],
                                           np.int32),
         }
+        if self.rope_seen is not None:
+            arrays["rope_seen"] = self.rope_seen
         if self.skeleton is not None:
             sk = self.skeleton
             facts["skeleton"] = {"joint_names": list(sk.joint_names), "fps": float(sk.fps),
@@ -114,4 +120,17 @@ class Truth:
                 frame_numbers=z["frame_numbers"], rope=z["rope"], point_kind=z["point_kind"],
                 point_marker=z["point_marker"], point_merged=z["point_merged"], character=z["character"],
                 rest_spacing_m=z["rest_spacing_m"], fragment_kind=z["fragment_kind"],
-                fragment_marker=z["fragment_marker"], skeleton=skeleton, **facts)
+                fragment_marker=z["fragment_marker"], skeleton=skeleton,
+                rope_seen=z["rope_seen"] if "rope_seen" in z.files else None, **facts)
+
+
+def rope_seen_table(point_frame: np.ndarray, point_kind: np.ndarray, point_marker: np.ndarray, n_frames: int,
+                    n_rope: int) -> np.ndarray:
+    """(F, R) bool: some written point is rope marker j at frame f.
+
+    point_frame: (N,) frame index of each written point; point_kind, point_marker: (N,) as in Truth.
+    """
+    seen = np.zeros((n_frames, n_rope), dtype=bool)
+    rope = (point_kind == 0) & (point_marker >= 0)
+    seen[point_frame[rope], point_marker[rope]] = True
+    return seen
