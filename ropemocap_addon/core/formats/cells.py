@@ -21,7 +21,15 @@ the wrong number of cells) the chunk is re-read slowly, line by line, to name
 the exact line and column in the :class:`ReadError`.
 
 Memory per chunk is about 10x ``chunk_bytes``; nothing is kept from a chunk
-but the caller's reduction of its cells.
+but the caller's reduction of its cells. A line longer than ``MAX_LINE_BYTES``
+is refused as soon as it is seen, so a file without line ends cannot make a
+reader hold it all.
+
+A file cut off by a crash or a full disk ends in a line without its line end.
+Where that line has fewer cells than the row before it, or its last value has
+fewer digits than the same column of the row before it (exporters write every
+row to the same precision: a Z of 1050.07 cut after "10"), it is refused
+rather than read as a different number.
 """
 
 from __future__ import annotations
@@ -39,6 +47,19 @@ from ..session import ReadError
 #: library can reuse their memory (measured: 1 MB chunks peak at ~1.9x the point
 #: data on a 10-minute take, 8 MB chunks at ~4.7x, for the same time).
 CHUNK_BYTES = 1 << 20
+
+#: The longest line any reader accepts. A real export's row is at most a few
+#: hundred kB (10,000 fragment columns of ~12 bytes each is 360 kB); a longer
+#: "line" is a file without line ends (binary data, a wrong export), refused
+#: before it is held in memory.
+MAX_LINE_BYTES = 1 << 20
+
+
+def line_too_long(path, lineno: int) -> ReadError:
+    """The ReadError for a line beyond MAX_LINE_BYTES (shared by the header readers)."""
+    return ReadError(path, f"the line is longer than {MAX_LINE_BYTES // (1 << 20)} MB: no capture export has "
+                           "lines that long (are the line ends missing, or is it not a text export?); "
+                           "re-export it", line=lineno)
 
 
 @dataclass
@@ -58,6 +79,18 @@ class CellChunk:
     n_rows: int
     #: 1-based file line number of the chunk's row 0.
     first_line: int
+    #: The cells of `text_cols` (never converted): (T,) row, column, and the
+    #: [start, end) byte span of each in `buf`, the chunk's bytes. Empty when
+    #: the parser was given no text columns.
+    text_rows: np.ndarray = None
+    text_cols: np.ndarray = None
+    text_start: np.ndarray = None
+    text_end: np.ndarray = None
+    buf: bytes = b""
+
+    def text(self, k: int) -> bytes:
+        """The raw bytes of text cell k."""
+        return self.buf[int(self.text_start[k]):int(self.text_end[k])]
 
 
 def _delimiter_table(delimiter: bytes) -> bytes:
@@ -69,26 +102,22 @@ def _delimiter_table(delimiter: bytes) -> bytes:
     return bytes.maketrans(source, b" " * len(source))
 
 
-def iter_cell_chunks(stream, path, first_line: int, n_cols: int, delimiter: bytes = b",",
-                     chunk_bytes: int = CHUNK_BYTES, ragged: bool = False,
-                     stop_at_blank_line: bool = False, text_cols=()) -> Iterator[CellChunk]:
-    """Parse data rows from binary `stream` (positioned at the first data row).
+def iter_line_chunks(stream, path, first_line: int, chunk_bytes: int = CHUNK_BYTES,
+                     stop_at_blank_line: bool = False, delimiter: bytes = b","):
+    """Whole lines of binary `stream` in chunks of about `chunk_bytes`: yields
+    ``(buf, first_line, truncated)`` where `buf` ends in b"\\n" and holds no b"\\r",
+    and `truncated` says the file's last line had no line end (one was added;
+    such a line comes alone in its chunk). A line cut inside its last value
+    (see the module doc) is a ReadError.
 
-    `first_line` is the 1-based line number of that row, for messages.
-    Every row must have exactly `n_cols` cells; with `ragged` a row may have
-    fewer (missing trailing cells are empty) and extra *empty* trailing cells
-    are allowed either way. Blank lines at the end of the file are ignored;
-    with `stop_at_blank_line` a blank line ends the block (Vicon sections),
-    otherwise a blank line before more data is an error. Cells in `text_cols`
-    (e.g. Motive's TimeCode "00:00:00:10") are skipped, never converted.
+    Blank lines at the end of the file are ignored; with `stop_at_blank_line` a
+    blank line ends the block (Vicon sections), otherwise a blank line before
+    more data is an error. A line longer than MAX_LINE_BYTES is an error.
     """
-    skip = np.zeros(n_cols + 1, dtype=bool)
-    skip[[c for c in text_cols if 0 <= c < n_cols]] = True
-    delim_byte = delimiter[0]
-    table = _delimiter_table(delimiter)
     carry = b""
     line = first_line
     eof = False
+    previous = b""  # the last whole line seen, to judge a final line without its line end
     while not eof:
         block = stream.read(chunk_bytes)
         if not block:
@@ -98,10 +127,18 @@ def iter_cell_chunks(stream, path, first_line: int, n_cols: int, delimiter: byte
             buf = carry + block
             cut = buf.rfind(b"\n")
             if cut < 0:
+                if len(buf) > MAX_LINE_BYTES:
+                    raise line_too_long(path, line)
                 carry = buf
                 continue
             carry = buf[cut + 1:]
             buf = buf[: cut + 1]
+            # Only the first line (it holds the carry) can outgrow a block of chunk_bytes.
+            long_line = buf.find(b"\n", 0, MAX_LINE_BYTES + 1) < 0
+            if long_line or (chunk_bytes > MAX_LINE_BYTES and _longest_line(buf) > MAX_LINE_BYTES):
+                raise line_too_long(path, line + (0 if long_line else _first_line_longer(buf)))
+        if len(carry) > MAX_LINE_BYTES:
+            raise line_too_long(path, line + buf.count(b"\n"))
         if not buf:
             break
         if b"\r" in buf:
@@ -127,10 +164,82 @@ def iter_cell_chunks(stream, path, first_line: int, n_cols: int, delimiter: byte
             truncated = False
             if not buf:
                 break
-        chunk = _parse_chunk(buf, path, line, n_cols, delim_byte, table, ragged, truncated,
-                             skip if text_cols else None)
-        line += chunk.n_rows
-        yield chunk
+        if truncated:
+            _check_cut_last_line(previous, buf[:-1], delimiter, path, line)
+        else:
+            previous = buf[buf.rfind(b"\n", 0, len(buf) - 1) + 1:-1]
+        yield buf, line, truncated
+        line += buf.count(b"\n")
+
+
+def _line_lengths(buf: bytes) -> np.ndarray:
+    """Bytes of each line of `buf` (line end included)."""
+    return np.diff(np.flatnonzero(np.frombuffer(buf, dtype=np.uint8) == 10), prepend=-1)
+
+
+def _longest_line(buf: bytes) -> int:
+    return int(_line_lengths(buf).max(initial=0)) - 1
+
+
+def _first_line_longer(buf: bytes) -> int:
+    """Index within `buf` of its first line longer than MAX_LINE_BYTES."""
+    return int(np.flatnonzero(_line_lengths(buf) - 1 > MAX_LINE_BYTES)[0])
+
+
+def _digits(cell: bytes) -> int:
+    """How precisely a cell is written: its digits when it is a number, else its length."""
+    cell = cell.strip().strip(b'"')
+    digits = sum(ch in b"0123456789" for ch in cell)
+    return digits if digits else len(cell)
+
+
+def _check_cut_last_line(previous: bytes, last: bytes, delimiter: bytes, path, lineno: int) -> None:
+    """ReadError when the final line (no line end) looks cut off against the whole line before it."""
+    if not previous:
+        return  # nothing to compare with (a one-row file)
+    cells, before = last.split(delimiter), previous.split(delimiter)
+    if len(cells) < len(before):
+        raise ReadError(path, f"the file ends in the middle of a row ({len(cells)} of {len(before)} cells, no line "
+                              "end): the export was cut off; re-export it, or delete the last line", line=lineno)
+    filled = [c for c in range(len(cells)) if cells[c].strip()]
+    if not filled:
+        return
+    c = filled[-1]
+    if c < len(before) and before[c].strip() and _digits(cells[c]) < _digits(before[c]):
+        shown, whole = cells[c].strip()[:20].decode("utf-8", "replace"), before[c].strip()[:20].decode("utf-8",
+                                                                                                      "replace")
+        raise ReadError(path, f"the file ends in the middle of a value ({shown!r} with no line end, where the row "
+                              f"before has {whole!r}): the export was cut off; re-export it, or delete the last "
+                              "line (if the line is whole, end it with a line break)", line=lineno,
+                        column=c + 1)
+
+
+def iter_cell_chunks(stream, path, first_line: int, n_cols: int, delimiter: bytes = b",",
+                     chunk_bytes: int = CHUNK_BYTES, ragged: bool = False,
+                     stop_at_blank_line: bool = False, text_cols=(), min_cols: int = 1) -> Iterator[CellChunk]:
+    """Parse data rows from binary `stream` (positioned at the first data row).
+
+    `first_line` is the 1-based line number of that row, for messages.
+    Every row must have exactly `n_cols` cells; with `ragged` a row may have
+    fewer (missing trailing cells are empty) but at least `min_cols`, and extra
+    *empty* trailing cells are allowed either way. Blank lines and line ends:
+    see :func:`iter_line_chunks`. Cells in `text_cols` (e.g. Motive's TimeCode
+    "00:00:00:10") are never converted; their spans come with the chunk.
+    """
+    for buf, line, truncated in iter_line_chunks(stream, path, first_line, chunk_bytes, stop_at_blank_line,
+                                                 delimiter):
+        yield parse_chunk(buf, path, line, n_cols, delimiter, ragged, truncated, text_cols, min_cols)
+
+
+def parse_chunk(buf: bytes, path, first_line: int, n_cols: int, delimiter: bytes = b",", ragged: bool = False,
+                truncated: bool = False, text_cols=(), min_cols: int = 1) -> CellChunk:
+    """The cells of `buf` (whole lines, each ending in b"\\n", no b"\\r"), as iter_cell_chunks parses them."""
+    skip = None
+    if text_cols:
+        skip = np.zeros(n_cols + 1, dtype=bool)
+        skip[[c for c in text_cols if 0 <= c < n_cols]] = True
+    return _parse_chunk(buf, path, first_line, n_cols, delimiter[0], _delimiter_table(delimiter), ragged,
+                        truncated, skip, min_cols)
 
 
 def _rest_is_blank(stream, carry: bytes, eof: bool) -> bool:
@@ -147,7 +256,7 @@ def _rest_is_blank(stream, carry: bytes, eof: bool) -> bool:
 
 
 def _parse_chunk(buf: bytes, path, first_line: int, n_cols: int, delim_byte: int, table: bytes,
-                 ragged: bool, truncated: bool, skip=None) -> CellChunk:
+                 ragged: bool, truncated: bool, skip=None, min_cols: int = 1) -> CellChunk:
     """Cells of `buf` (whole lines, each ending in b"\\n", no b"\\r")."""
     b = np.frombuffer(buf, dtype=np.uint8)
     is_nl = b == 10
@@ -180,12 +289,13 @@ def _parse_chunk(buf: bytes, path, first_line: int, n_cols: int, delim_byte: int
         gaps = np.add.reduceat(delims, starts, dtype=np.uint16 if narrow else np.int64)
         np.cumsum(gaps[:-1], out=cell_index[1:])
         cell_index[1:] += cell_index[0]
+    delim_at = np.flatnonzero(is_delim) if skip is not None else None  # where text cells end
     del is_delim, delims
     rows = np.searchsorted(newlines, starts)
     cols = cell_index - row_first[rows]
 
     # Row shape: exactly n_cols cells, or fewer when ragged; extra cells only if empty.
-    too_few = counts < n_cols if not ragged else np.zeros(n_rows, dtype=bool)
+    too_few = counts < (n_cols if not ragged else min_cols)
     too_many_cells = cols >= n_cols
     if np.any(too_few) or np.any(too_many_cells):
         bad_rows = np.flatnonzero(too_few)
@@ -201,10 +311,15 @@ def _parse_chunk(buf: bytes, path, first_line: int, n_cols: int, delim_byte: int
                               "edited; re-export it", line=lineno)
 
     text = buf.translate(table)
+    spans = {}
     if skip is not None:
         is_skip = skip[np.minimum(cols, n_cols)]
+        t_start = starts[is_skip]
+        # each text cell ends at the first delimiter (or line end) after its start
+        t_end = delim_at[np.searchsorted(delim_at, t_start)]
+        spans = dict(text_rows=rows[is_skip], text_cols=cols[is_skip], text_start=t_start, text_end=t_end, buf=buf)
         if np.any(is_skip):
-            text = _blank_cells(buf, text, starts[is_skip], delim_byte)
+            text = _blank_cells(text, t_start, t_end)
             keep = ~is_skip
             starts, rows, cols = starts[keep], rows[keep], cols[keep]
     with warnings.catch_warnings(record=True) as caught:
@@ -217,19 +332,14 @@ def _parse_chunk(buf: bytes, path, first_line: int, n_cols: int, delim_byte: int
         values, keep = _slow_values(buf, path, first_line, rows, cols, starts, delim_byte)
         rows, cols = rows[keep], cols[keep]
     return CellChunk(rows=rows.astype(np.int64, copy=False), cols=cols, values=values,
-                     n_rows=n_rows, first_line=first_line)
+                     n_rows=n_rows, first_line=first_line, **spans)
 
 
-def _blank_cells(buf: bytes, text: bytes, cell_starts, delim_byte: int) -> bytes:
-    """`text` with the cells starting at `cell_starts` replaced by spaces."""
-    delim = bytes([delim_byte])
-    marks = np.zeros(len(buf) + 1, dtype=np.int8)
-    for s in cell_starts.tolist():
-        e = buf.find(delim, s)
-        n = buf.find(b"\n", s)
-        e = n if e < 0 or (0 <= n < e) else e
-        marks[s] += 1
-        marks[e] -= 1
+def _blank_cells(text: bytes, starts: np.ndarray, ends: np.ndarray) -> bytes:
+    """`text` with the byte spans [starts, ends) replaced by spaces (one vectorised pass)."""
+    marks = np.zeros(len(text) + 1, dtype=np.int8)
+    marks[starts] = 1  # starts are distinct, ends are distinct, and no start is an end (a delimiter)
+    marks[ends] = -1
     mask = np.cumsum(marks[:-1], dtype=np.int8).astype(bool)
     arr = np.frombuffer(text, dtype=np.uint8).copy()
     arr[mask] = 32

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..session import ReadError, Session
 from .cells import CHUNK_BYTES
-from .text import build_session, decode_line, note_partial_samples, open_capture, split_line
+from .text import build_session, decode_line, note_partial_samples, open_capture, read_line, split_line
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "motive-csv"
@@ -67,13 +67,13 @@ def _header_pairs(cells: list[str]) -> dict[str, str]:
 
 def _read_header(stream, path, warnings_out):
     """-> (facts dict, label rows dict name -> cells, frame row cells, first data line number)."""
-    raw = stream.readline()
+    raw = read_line(stream, path, 1)
     first = decode_line(raw, path, 1, warnings_out)
     facts = _header_pairs(split_line(first, path, 1))
     lineno = 1
     rows: list[tuple[int, list[str]]] = []
     while True:
-        raw = stream.readline()
+        raw = read_line(stream, path, lineno + 1)
         lineno += 1
         if not raw:
             raise ReadError(path, "the header has no 'Frame,Time' row: the file is not a complete Motive CSV "

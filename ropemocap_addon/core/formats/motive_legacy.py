@@ -20,14 +20,22 @@ gives no frame rate: it is taken from the time column (with a warning).
 
 from __future__ import annotations
 
-import csv
-import io
+from array import array
 from pathlib import Path
 
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import build_session, check_values, is_number, read_capture_bytes
+from .text import (
+    ABSURD_METRES,
+    MAX_FRAME_NUMBER,
+    build_session,
+    check_values,
+    is_number,
+    open_capture,
+    read_line,
+    split_line,
+)
 
 FORMAT = "motive-legacy-csv"
 RIGID_BODY_FIELDS = 11
@@ -38,67 +46,86 @@ COMMON_RATES = (25, 30, 50, 60, 100, 120, 180, 200, 240, 250, 360, 480, 500, 100
 
 
 def read_motive_legacy_csv(path) -> Session:
-    """Read a legacy row-typed OptiTrack CSV (see module doc)."""
+    """Read a legacy row-typed OptiTrack CSV (see module doc).
+
+    The file is read a line at a time and every marker goes straight into typed
+    arrays (float32 coordinates, int32 IDs), so memory stays near the session's
+    own size instead of a Python object per value.
+    """
     path = Path(path)
     warnings_out: list[str] = []
-    raw = read_capture_bytes(path)
-    if b"\x00" in raw:
-        raise ReadError(path, "the file holds binary data (NUL bytes): it is not a CSV export")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise ReadError(path, "the file is not UTF-8 text: save it as UTF-8", line=line) from None
     info: dict[str, str] = {}
     handed = "right"
-    frame_index, frame_time, counts = [], [], []
-    xs, labels, point_lines = [], [], []
+    take = _Take()
     per_marker = None
-    for i, row in enumerate(csv.reader(io.StringIO(text))):
-        lineno = i + 1
-        if not row:
-            continue
-        kind = row[0].strip().lower()
-        if kind == "info" and len(row) >= 3:
-            info[row[1].strip().lower()] = row[2].strip()
-        elif kind == "lefthanded":
-            handed = "left"
-        elif kind == "frame":
-            if per_marker is None:
-                per_marker = 4 if info.get("version", "") == "1.0" else 5
-            n = _read_frame_row(path, row, lineno, per_marker, frame_index, frame_time, xs, labels, point_lines)
-            counts.append(n)
-        elif kind not in ROW_TYPES and kind:
-            raise ReadError(path, f"unknown row type {row[0][:30]!r}: a legacy OptiTrack CSV has only "
-                                  "comment/righthanded/info/frame/rigidbody rows", line=lineno, column=1)
+    with open_capture(path) as stream:
+        lineno = 0
+        while True:
+            raw = read_line(stream, path, lineno + 1)
+            lineno += 1
+            if not raw:
+                break
+            row = _cells(raw, path, lineno)
+            if not row:
+                continue
+            kind = row[0].strip().lower()
+            if kind == "info" and len(row) >= 3:
+                info[row[1].strip().lower()] = row[2].strip()
+            elif kind == "lefthanded":
+                handed = "left"
+            elif kind == "frame":
+                if per_marker is None:
+                    per_marker = 4 if info.get("version", "") == "1.0" else 5
+                _read_frame_row(path, row, lineno, per_marker, take)
+            elif kind not in ROW_TYPES and kind:
+                raise ReadError(path, f"unknown row type {row[0][:30]!r}: a legacy OptiTrack CSV has only "
+                                      "comment/righthanded/info/frame/rigidbody rows", line=lineno, column=1)
     version = info.get("version", "")
     if version and version not in KNOWN_VERSIONS:
         warnings_out.append(f"unknown legacy format version {version!r}: read as 1.1; check the result")
     if handed == "left":
         warnings_out.append("the file says its coordinates are left-handed: they are kept as written")
-    frames = np.asarray(frame_index, dtype=np.float64)
-    _check_frames(path, frames, frame_time)
-    points = np.asarray(xs, dtype=np.float64).reshape(-1, 3)
-    lines_a = np.asarray(point_lines, dtype=np.int64)
-    check_values(path, points, "m", line_of=lambda i: int(lines_a[i // 3]), column_of=lambda i: None)
+    frames = np.frombuffer(take.frame_index, dtype=np.float64)
+    _check_frames(path, frames, take.frame_time, take.frame_line)
+    points = np.frombuffer(take.xyz, dtype=np.float32).reshape(-1, 3)
+    counts = np.frombuffer(take.counts, dtype=np.int64)
     declared = info.get("framecount", "")
     if declared.isdigit() and int(declared) != len(counts):
         warnings_out.append(f"the header says {declared} frames but the file has {len(counts)} frame rows")
-    fps = _estimate_fps(frames, np.asarray(frame_time, dtype=np.float64), warnings_out)
+    fps = _estimate_fps(frames, np.frombuffer(take.frame_time, dtype=np.float64), warnings_out)
     offsets = np.zeros(len(counts) + 1, dtype=np.int64)
     np.cumsum(counts, out=offsets[1:])
-    index: dict[str, int] = {}
-    ids = np.array([index.setdefault(n, len(index)) for n in labels], dtype=np.int32)
-    if not counts:
+    if not len(counts):
         warnings_out.append("the file has no frame rows: the session is empty")
     return build_session(path, points=points, offsets=offsets, frame_numbers=frames.astype(np.int64), fps=fps,
-                         units="m", up_axis="Y", fragment_ids=ids, fragment_names=list(index), source=str(path),
-                         format=FORMAT, format_version=version, metadata={k: v for k, v in info.items()},
-                         warnings=warnings_out)
+                         units="m", up_axis="Y", fragment_ids=np.frombuffer(take.ids, dtype=np.int32),
+                         fragment_names=list(take.index), source=str(path), format=FORMAT, format_version=version,
+                         metadata={k: v for k, v in info.items()}, warnings=warnings_out)
 
 
-def _read_frame_row(path, row, lineno, per_marker, frame_index, frame_time, xs, labels, point_lines) -> int:
-    """Append one frame row's markers; returns how many were kept."""
+class _Take:
+    """What the frame rows give, in typed arrays (4 bytes a coordinate, not a Python float each)."""
+
+    def __init__(self):
+        self.frame_index, self.frame_time = array("d"), array("d")
+        self.frame_line, self.counts = array("q"), array("q")
+        self.xyz, self.ids = array("f"), array("i")
+        self.index: dict[str, int] = {}
+
+
+def _cells(raw: bytes, path, lineno: int) -> list[str]:
+    """The cells of one line (UTF-8; a BOM on the first line is dropped)."""
+    if b"\x00" in raw:
+        raise ReadError(path, "the file holds binary data (NUL bytes): it is not a CSV export", line=lineno)
+    try:
+        text = raw.decode("utf-8-sig" if lineno == 1 else "utf-8")
+    except UnicodeDecodeError:
+        raise ReadError(path, "the file is not UTF-8 text: save it as UTF-8", line=lineno) from None
+    return split_line(text.rstrip("\r\n"), path, lineno)
+
+
+def _read_frame_row(path, row, lineno, per_marker, take: _Take) -> None:
+    """Append one frame row and its markers to `take`."""
     def number(col, kind=float):
         try:
             return kind(row[col])
@@ -108,8 +135,9 @@ def _read_frame_row(path, row, lineno, per_marker, frame_index, frame_time, xs, 
         except ValueError:
             raise ReadError(path, f"field {row[col][:30]!r} is not a number", line=lineno, column=col + 1) from None
 
-    frame_index.append(number(1))
-    frame_time.append(number(2))
+    take.frame_index.append(number(1))
+    take.frame_time.append(number(2))
+    take.frame_line.append(lineno)
     n_bodies = number(3, int)
     if n_bodies < 0:
         raise ReadError(path, "negative rigid body count", line=lineno, column=4)
@@ -132,30 +160,39 @@ def _read_frame_row(path, row, lineno, per_marker, frame_index, frame_time, xs, 
         f = fields[m * per_marker:(m + 1) * per_marker]
         if any("#" in c for c in f[:3]):
             continue  # '#' marks a missing value
+        first_col = col + m * per_marker + 1
         try:
             xyz = (float(f[0]), float(f[1]), float(f[2]))
         except ValueError:
             bad = next(k for k in range(3) if not is_number(f[k]))
             raise ReadError(path, f"field {f[bad][:30]!r} is not a number", line=lineno,
-                            column=col + m * per_marker + bad + 1) from None
+                            column=first_col + bad) from None
+        # checked before the float32 store, which would turn an absurd value into inf
+        if not (abs(xyz[0]) <= ABSURD_METRES and abs(xyz[1]) <= ABSURD_METRES and abs(xyz[2]) <= ABSURD_METRES):
+            check_values(path, np.asarray(xyz), "m", line_of=lambda i: lineno,
+                         column_of=lambda i, c=first_col: c + i)
         name = f[4].strip() if per_marker == 5 and len(f) > 4 and f[4].strip() else f[3].strip()
-        xs.append(xyz)
-        labels.append(name)
-        point_lines.append(lineno)
+        take.xyz.extend(xyz)
+        take.ids.append(take.index.setdefault(name, len(take.index)))
         kept += 1
-    return kept
+    take.counts.append(kept)
 
 
-def _check_frames(path, frames, times):
-    if len(frames) and np.any(frames != np.round(frames)):
-        raise ReadError(path, "a frame index is not a whole number")
+def _check_frames(path, frames, times, lines):
+    """Frame indices whole, within 2^53 and increasing; times finite (each error names its row's line)."""
+    line_of = np.frombuffer(lines, dtype=np.int64)
+    bad = np.flatnonzero(~np.isfinite(frames) | (frames != np.round(frames)) | (np.abs(frames) >= MAX_FRAME_NUMBER))
+    if len(bad):
+        raise ReadError(path, f"frame index {frames[bad[0]]:g} is not a whole number below 2^53: the file is "
+                              "damaged; fix or re-export it", line=int(line_of[bad[0]]), column=2)
     steps = np.diff(frames)
     if np.any(steps <= 0):
         k = int(np.flatnonzero(steps <= 0)[0]) + 1
         raise ReadError(path, f"frame {int(frames[k])} follows frame {int(frames[k - 1])}: frame indices must "
-                              "increase")
-    if not np.all(np.isfinite(np.asarray(times))):
-        raise ReadError(path, "a frame time is not a finite number")
+                              "increase", line=int(line_of[k]), column=2)
+    bad = np.flatnonzero(~np.isfinite(np.frombuffer(times, dtype=np.float64)))
+    if len(bad):
+        raise ReadError(path, "a frame time is not a finite number", line=int(line_of[bad[0]]), column=3)
 
 
 def _estimate_fps(frames, times, warnings_out) -> float:

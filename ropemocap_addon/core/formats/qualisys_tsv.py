@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import build_session, decode_line, note_partial_samples, open_capture
+from .text import build_session, decode_line, note_partial_samples, open_capture, read_line
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "qualisys-tsv"
@@ -45,7 +45,7 @@ def read_qualisys_tsv(path) -> Session:
         lineno = 0
         while True:
             pos = stream.tell()
-            raw = stream.readline()
+            raw = read_line(stream, path, lineno + 1)
             lineno += 1
             if not raw:
                 break
@@ -79,7 +79,7 @@ def read_qualisys_tsv(path) -> Session:
             warnings_out.append(f"NO_OF_MARKERS says {declared} but MARKER_NAMES lists {len(names)}")
         has_frame = column_header is not None
         if not has_frame:
-            has_frame = _first_row_has_frame_columns(stream, len(names))
+            has_frame = _first_row_has_frame_columns(stream, len(names), path, data_line)
         offset = 2 if has_frame else 0
         x_cols = offset + 3 * np.arange(len(names), dtype=np.int64)
         layout = WideLayout(x_cols=x_cols, n_cols=offset + 3 * len(names), frame_col=0 if has_frame else None,
@@ -108,10 +108,10 @@ def _number(path, facts, key) -> float:
     return value
 
 
-def _first_row_has_frame_columns(stream, n_markers: int) -> bool:
+def _first_row_has_frame_columns(stream, n_markers: int, path, lineno: int) -> bool:
     """Peek at the first data row: 3M+2 cells (frame, time, ...) or 3M."""
     pos = stream.tell()
-    row = stream.readline().rstrip(b"\r\n")
+    row = read_line(stream, path, lineno).rstrip(b"\r\n")
     stream.seek(pos)
     cells = row.split(b"\t")
     while cells and not cells[-1].strip():

@@ -8,10 +8,24 @@ import csv
 import numpy as np
 
 from ..session import UNIT_TO_METRES, ReadError, Session
+from .cells import MAX_LINE_BYTES, line_too_long
 
 #: After unit conversion, a coordinate farther than this from the origin (metres)
 #: is not a capture volume but a corrupt file (or the wrong unit).
 ABSURD_METRES = 1.0e6
+
+#: Frame numbers are read as float64, which holds whole numbers exactly below 2^53 (a frame
+#: a second for 285 million years); from there on a number may not be what the file says.
+MAX_FRAME_NUMBER = 2 ** 53
+
+
+def read_line(stream, path, lineno: int) -> bytes:
+    """One line of binary `stream` (b"" at its end), refused when longer than MAX_LINE_BYTES
+    so that a header without line ends is never read whole."""
+    raw = stream.readline(MAX_LINE_BYTES + 1)
+    if len(raw) > MAX_LINE_BYTES and not raw.endswith(b"\n"):
+        raise line_too_long(path, lineno)
+    return raw
 
 
 def open_capture(path):
@@ -159,13 +173,24 @@ def check_frame_numbers(path, frames: np.ndarray, first_line: int):
     """Frame numbers must be whole and strictly increasing (1 line per frame)."""
     if frames.size == 0:
         return
-    if not np.all(np.isfinite(frames)) or np.any(frames != np.round(frames)):
-        i = int(np.flatnonzero(~np.isfinite(frames) | (frames != np.round(frames)))[0])
-        raise ReadError(path, f"frame number {frames[i]!r} is not a whole number: fix or re-export the file",
-                        line=first_line + i, column=1)
+    check_frame_values(path, frames, first_line)
     steps = np.diff(frames)
     if np.any(steps <= 0):
         i = int(np.flatnonzero(steps <= 0)[0]) + 1
         raise ReadError(path, f"frame {int(frames[i])} follows frame {int(frames[i - 1])}: frame numbers must "
                               "increase; the file was edited or joined from two exports", line=first_line + i,
                         column=1)
+
+
+def check_frame_values(path, frames: np.ndarray, first_line: int):
+    """Frame numbers (float64, one a line from `first_line`) must be whole and within 2^53."""
+    huge = np.isfinite(frames) & (np.abs(frames) >= MAX_FRAME_NUMBER)  # NaN and inf: "not whole" below
+    if np.any(huge):
+        i = int(np.flatnonzero(huge)[0])
+        raise ReadError(path, f"frame number {frames[i]:g} is 2^53 = {MAX_FRAME_NUMBER} or more, more than any "
+                              "capture counts and more than can be read exactly: the file is damaged; fix or "
+                              "re-export it", line=first_line + i, column=1)
+    if not np.all(np.isfinite(frames)) or np.any(frames != np.round(frames)):
+        i = int(np.flatnonzero(~np.isfinite(frames) | (frames != np.round(frames)))[0])
+        raise ReadError(path, f"frame number {frames[i]!r} is not a whole number: fix or re-export the file",
+                        line=first_line + i, column=1)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import build_session, decode_line, note_partial_samples, open_capture
+from .text import build_session, decode_line, note_partial_samples, open_capture, read_line
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "trc"
@@ -35,7 +35,7 @@ def read_trc(path) -> Session:
     with open_capture(path) as stream:
         lines = []
         for lineno in range(1, 6):
-            raw = stream.readline()
+            raw = read_line(stream, path, lineno)
             if not raw:
                 raise ReadError(path, "the TRC header is incomplete (needs 5 lines): the file is truncated",
                                 line=lineno)
@@ -68,11 +68,12 @@ def read_trc(path) -> Session:
                 c += 3
             else:
                 c += 1
+        _check_marker_count(path, keys, facts.get("NumMarkers"), len(x_cols))
         n_cols = max(n_cols, 2 + 3 * len(x_cols))
         first_line = 6
         # An optional blank line separates header and data.
         pos = stream.tell()
-        peek = stream.readline()
+        peek = read_line(stream, path, 6)
         if peek.strip():
             stream.seek(pos)
         else:
@@ -90,9 +91,25 @@ def read_trc(path) -> Session:
                          warnings=warnings_out)
 
 
-def write_trc(session: Session, path) -> None:
+def _check_marker_count(path, keys: list[str], declared: str | None, n_triples: int) -> None:
+    """NumMarkers must be a whole number >= 1 that agrees with the X/Y/Z column triples: when they
+    differ, the header or the column rows were cut or edited and either could be the wrong one."""
+    if declared is None:
+        return  # a header without the key: the column rows are all there is to go by
+    column = keys.index("NumMarkers") + 1
+    if not declared.isdigit() or int(declared) < 1:
+        raise ReadError(path, f"NumMarkers {declared!r} is not a number of markers (a whole number, 1 or more): "
+                              "the header is damaged; fix it or re-export", line=3, column=column)
+    if int(declared) != n_triples:
+        raise ReadError(path, f"NumMarkers says {declared} markers but lines 4-5 name {n_triples} X/Y/Z column "
+                              "triples: the header was cut or edited; fix NumMarkers or re-export", line=3,
+                        column=column)
+
+
+def write_trc(session: Session, path, file_name: str | None = None) -> None:
     """Write `session` as TRC: one marker per fragment name (plus "Unnamed k"), 6 decimals,
-    empty cells for missing samples, the session's units and frame numbers."""
+    empty cells for missing samples, the session's units and frame numbers. The header names
+    the file `file_name` (default: `path`'s name)."""
     col_of_point, names = session.point_columns()
     n = len(names)
     frame_of_point = session.point_frame_index
@@ -102,7 +119,7 @@ def write_trc(session: Session, path) -> None:
     f = session.n_frames
     first = int(session.frame_numbers[0]) if f else 1
     with open(path, "w", encoding="utf-8", newline="") as out:
-        out.write(f"PathFileType\t4\t(X/Y/Z)\t{Path(path).name}\n")
+        out.write(f"PathFileType\t4\t(X/Y/Z)\t{file_name or Path(path).name}\n")
         out.write("DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\t"
                   "OrigNumFrames\n")
         out.write(f"{session.fps:.6f}\t{session.fps:.6f}\t{f}\t{n}\t{session.units}\t{session.fps:.6f}\t"

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..session import ReadError, Session
-from .text import build_session, decode_line, note_partial_samples, open_capture, split_line
+from .text import build_session, decode_line, note_partial_samples, open_capture, read_line, split_line
 from .wide import WideLayout, read_wide_block
 
 FORMAT = "vicon-csv"
@@ -36,7 +36,7 @@ def read_vicon_csv(path) -> Session:
     with open_capture(path) as stream:
         lineno = 0
         while True:  # find the section
-            raw = stream.readline()
+            raw = read_line(stream, path, lineno + 1)
             lineno += 1
             if not raw:
                 raise ReadError(path, "no 'Trajectories' section: export the trajectories from Nexus "
@@ -47,7 +47,7 @@ def read_vicon_csv(path) -> Session:
                 raise ReadError(path, "no 'Trajectories' section found", line=lineno)
         header = []
         for _ in range(4):
-            raw = stream.readline()
+            raw = read_line(stream, path, lineno + 1)
             lineno += 1
             if not raw:
                 raise ReadError(path, "the Trajectories section ends inside its header: the file is truncated",
