@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import os
 import sys
 
 from .errors import CommandError
@@ -57,6 +58,23 @@ def _bpy_available() -> bool:
 
 
 def main(argv=None) -> int:
+    """Run one command; returns its exit status. A reader that closes the pipe (`... | head`)
+    ends the run quietly (EXIT_BROKEN_PIPE), whenever it happens."""
+    try:
+        code = _dispatch(argv)
+        sys.stdout.flush()  # here, so that a closed pipe is met inside this handler, not at exit
+        return code
+    except SystemExit:  # argparse's --help and usage errors
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            _reader_went_away()
+        raise
+    except BrokenPipeError:
+        return _reader_went_away()
+
+
+def _dispatch(argv) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     name = next((a for a in argv if not a.startswith("-")), None)
     if name is not None and name not in COMMANDS:
@@ -79,3 +97,18 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"ropemocap {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+#: The exit status of a program whose reader closed the pipe (128 + SIGPIPE), as a shell reports it.
+EXIT_BROKEN_PIPE = 141
+
+
+def _reader_went_away() -> int:
+    """`... | head`: the reader closed our stdout. Not an error to report: stop quietly. Stdout is
+    pointed at devnull so that the interpreter's own flush at exit does not fail a second time."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no real stdout file (tests capturing it): nothing to redirect
+        pass
+    return EXIT_BROKEN_PIPE

@@ -60,7 +60,7 @@ def run(args) -> int:
         print(f"note: {args.input} is {session.up_axis}-up; rotated to Y-up for {ext} (use --keep-axes to "
               "write the input's axes)", file=sys.stderr)
         session = to_y_up(session)
-    try:
+    try:  # all or nothing: a temporary file beside OUT, renamed onto it when whole (also with --force)
         formats.write(session, out, csv_layout="long" if args.long else "motive")
     except ValueError as exc:
         raise CommandError(f"cannot write {args.output}: {exc}") from None

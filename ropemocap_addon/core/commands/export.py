@@ -173,8 +173,13 @@ def write_export(labelled: Session, out: str | Path) -> Path:
     if labelled.n_points == 0:
         raise CommandError(f"{out}: nothing to export (no {labelled.metadata.get('ropemocap_export', '')} "
                            "trajectories were found)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    formats.write(labelled, out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        formats.write(labelled, out)  # all or nothing: a temporary file renamed when whole
+    except ValueError as exc:
+        raise CommandError(f"cannot write {out}: {exc}") from None
+    except OSError as exc:
+        raise CommandError(f"cannot write {out}: {exc.strerror or exc}") from None
     return out
 
 

@@ -8,8 +8,10 @@ Writes DIR/rope_traces.csv (frame,trace,x,y,z,status: every frame × trace, rope
 order, observed = the input point's own coordinates, or invented),
 DIR/character.csv (frame,track,x,y,z: every point not taken as rope, track -1
 = noise) and DIR/report.json. Frame numbers, box corners and coordinates are
-the file's own. The files are written into a temporary folder next to DIR
-and moved into place only when complete, so a failure leaves nothing half-written.
+the file's own. The three files are written into a fresh hidden folder beside
+DIR that replaces DIR in one step when complete (core.atomic), so a failure or
+a kill leaves the old three files or the new three, never a mix; DIR may hold
+nothing else, since all of it is replaced.
 
 The selection options and the writer are reusable: `add_selection_arguments`,
 `selection_from_args`, `write_track_outputs`, `read_track_outputs`.
@@ -20,14 +22,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_folder
 from ..errors import CommandError
 from ..tracker.api import INVENTED, OBSERVED, RopeSelection, TrackParams, TrackResult
 
@@ -36,6 +36,13 @@ CHARACTER_FILE = "character.csv"
 REPORT_FILE = "report.json"
 ROPE_HEADER = "frame,trace,x,y,z,status"
 CHARACTER_HEADER = "frame,track,x,y,z"
+OUTPUT_FILES = (ROPE_FILE, CHARACTER_FILE, REPORT_FILE)
+
+#: The most markers a rope selection may hold. A rope is marked along its length, one marker every
+#: 10 cm or more (closer, the capture system merges them); a 4 m rope so marked has 40. A selection
+#: of more is not a rope but a body or a whole room (a full-body marker set alone has 40-60), and
+#: would be tracked as that many "rope" traces.
+MAX_ROPE_MARKERS = 40
 
 
 def add_selection_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,9 +59,18 @@ def add_selection_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def selection_from_args(args, session=None) -> tuple[RopeSelection, int]:
-    """Parsed selection options -> (RopeSelection, init frame number). `session` is not needed."""
+    """Parsed selection options -> (RopeSelection, init frame number). With `session`, a box is
+    also checked to hold no more than a rope's markers (:func:`check_rope_size`)."""
     if getattr(args, "select_ids", None):
-        sel = RopeSelection(kind="ids", names=list(args.select_ids))
+        names = list(args.select_ids)
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise CommandError(f"--select-ids names {', '.join(repr(n) for n in twice)} more than once: give each "
+                               "rope marker once, in any order")
+        if len(names) > MAX_ROPE_MARKERS:
+            raise CommandError(f"--select-ids names {len(names)} markers, more than a rope has (at most "
+                               f"{MAX_ROPE_MARKERS}: one every 10 cm along 4 m): select the rope's markers only")
+        sel = RopeSelection(kind="ids", names=names)
     elif getattr(args, "select_box", None):
         box = np.asarray(args.select_box, dtype=np.float64)
         if not np.all(np.isfinite(box)):
@@ -64,7 +80,25 @@ def selection_from_args(args, session=None) -> tuple[RopeSelection, int]:
         sel = RopeSelection(kind="auto")
     else:
         raise CommandError("choose the rope with --select-ids, --select-box or --select-auto")
+    if session is not None:
+        check_rope_size(sel, int(args.init_frame), session)
     return sel, int(args.init_frame)
+
+
+def check_rope_size(selection: RopeSelection, init_frame: int, session) -> None:
+    """CommandError when a box holds more points at the init frame than a rope has markers."""
+    if selection.kind != "box":
+        return
+    try:
+        pts = session.frame_points(session.frame_index(init_frame))
+    except KeyError:
+        return  # the tracker says what is wrong with the init frame
+    lo, hi = np.min(selection.box, axis=0), np.max(selection.box, axis=0)
+    inside = int(np.count_nonzero(np.all((pts >= lo) & (pts <= hi), axis=1)))
+    if inside > MAX_ROPE_MARKERS:
+        raise CommandError(f"the box holds {inside} points at frame {init_frame}, more than a rope has markers (at "
+                           f"most {MAX_ROPE_MARKERS}: one every 10 cm along 4 m): draw it around the rope only "
+                           f"(the take has {len(pts)} points in that frame)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -96,12 +130,17 @@ def params_from_args(args) -> TrackParams:
 
 def run(args) -> int:
     from .. import formats
-    from ..tracker import track
+    from ..tracker import TrackError, track
 
     params = params_from_args(args)
     selection, init_frame = selection_from_args(args)
+    check_out_dir(args.out)  # before the long work, not after it
     session = formats.read(args.session)
-    result = track(session, selection, init_frame, params)
+    check_rope_size(selection, init_frame, session)
+    try:
+        result = track(session, selection, init_frame, params)
+    except TrackError as exc:  # the tracker's messages are about this take: name its file
+        raise TrackError(f"{args.session}: {exc}") from None
     out = write_track_outputs(result, session, args.out)
     obs = int(np.count_nonzero(result.rope_status == OBSERVED))
     print(f"{out}: {result.n_traces} rope traces over {session.n_frames} frames "
@@ -147,37 +186,40 @@ def longest_runs(flags: np.ndarray) -> np.ndarray:
     return out
 
 
-def write_track_outputs(result: TrackResult, session, out_dir) -> Path:
-    """Write rope_traces.csv, character.csv and report.json into `out_dir` (created), atomically:
-    everything goes to a temporary folder beside it first. Returns the folder."""
-    t0 = time.perf_counter()
+def check_out_dir(out_dir) -> Path:
+    """The --out folder as a Path; CommandError when it cannot take the three files: no name
+    ('', '.', '..': the outputs would land in a folder of other things), not a folder, or a
+    folder holding files `track` did not write (it is replaced as a whole)."""
     out = Path(out_dir)
-    parent = out.parent if str(out.parent) else Path(".")
+    if not str(out_dir).strip() or out.name in ("", ".", ".."):
+        raise CommandError(f"--out {str(out_dir)!r} names no folder: give a new folder for the three result "
+                           "files, e.g. --out out/take")
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"{out} exists and is not a folder: choose another --out")
+    if out.is_dir():
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in OUTPUT_FILES)
+        if foreign:
+            raise CommandError(f"{out} holds files 'track' did not write ({', '.join(foreign[:3])}"
+                               f"{', ...' if len(foreign) > 3 else ''}): the folder is replaced as a whole so that "
+                               "it is never half-written; move them out or choose another --out")
+    return out
+
+
+def write_track_outputs(result: TrackResult, session, out_dir) -> Path:
+    """Write rope_traces.csv, character.csv and report.json as the folder `out_dir`, all or nothing:
+    they go into a fresh folder beside it that replaces it in one step (core.atomic). Returns the folder."""
+    t0 = time.perf_counter()
+    out = check_out_dir(out_dir)
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_folder(out) as tmp:
+            _write_all(result, session, tmp)
+            report_path = tmp / REPORT_FILE
+            report = json.loads(report_path.read_text())
+            report["timings"]["write"] = time.perf_counter() - t0
+            report_path.write_text(json.dumps(report, indent=2))
     except OSError as exc:
-        raise CommandError(f"cannot write into {parent}: {exc.strerror or exc}") from None
-    try:
-        _write_all(result, session, tmp)
-        report_path = tmp / REPORT_FILE
-        report = json.loads(report_path.read_text())
-        report["timings"]["write"] = time.perf_counter() - t0
-        report_path.write_text(json.dumps(report, indent=2))
-        if out.exists() and not out.is_dir():
-            raise CommandError(f"{out} exists and is not a folder")
-        if not out.exists():
-            os.replace(tmp, out)
-        else:
-            for name in (ROPE_FILE, CHARACTER_FILE, REPORT_FILE):
-                os.replace(tmp / name, out / name)
-            shutil.rmtree(tmp, ignore_errors=True)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
         raise CommandError(f"cannot write {out}: {exc.strerror or exc}") from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from importlib import import_module
 from pathlib import Path
 
+from ..atomic import atomic_file
 from ..session import ReadError, Session
 from .detect import detect_format
 
@@ -76,19 +77,33 @@ WRITERS = {
 _write_long = _lazy("long_csv", "write_long_csv")
 
 
+#: writer -> the option through which it puts the file's own name into the file (the temporary
+#: file it writes has another name)
+_NAME_OPTION = {".csv": ("take_name", lambda p: p.stem), ".trc": ("file_name", lambda p: p.name)}
+
+
 def write(session: Session, path, csv_layout: str = "motive", **options) -> None:
-    """Write `session` in the format given by `path`'s extension.
+    """Write `session` in the format given by `path`'s extension, all or nothing: into a
+    temporary file beside `path` that replaces it in one rename when complete (core.atomic), so
+    a failure or a kill leaves the old file (or none) whole, never a part of the new one.
 
     ``.csv``: Motive wide CSV (``csv_layout="motive"``) or one point per row
     (``csv_layout="long"``: frame,time,x,y,z,name); ``.c3d``; ``.trc``.
     Raises ValueError for an unknown extension or data the format cannot hold.
     """
-    ext = Path(path).suffix.lower()
+    path = Path(path)
+    ext = path.suffix.lower()
     if ext == ".csv" and csv_layout == "long":
-        return _write_long(session, path, **options)
-    if ext == ".csv" and csv_layout != "motive":
+        writer = _write_long
+    elif ext == ".csv" and csv_layout != "motive":
         raise ValueError(f"unknown csv_layout {csv_layout!r}: use 'motive' or 'long'")
-    if ext not in WRITERS:
+    elif ext not in WRITERS:
         raise ValueError(f"cannot write {ext or 'files without an extension'}: use one of "
                          f"{', '.join(sorted(WRITERS))}")
-    return WRITERS[ext](session, path, **options)
+    else:
+        writer = WRITERS[ext]
+        if ext in _NAME_OPTION:
+            key, name_of = _NAME_OPTION[ext]
+            options.setdefault(key, name_of(path))
+    with atomic_file(path) as tmp:
+        writer(session, tmp, **options)

@@ -75,13 +75,35 @@ def resolve(params: TrackParams, fps: float, metres_per_unit: float, frames_afte
         from .errors import TrackError
 
         raise TrackError(f"unknown tracking method {params.method!r}: use 'default' or 'thesis'")
+    # A rate and a radius that no rope capture has are refused here, before anything is sized by
+    # them (windows of round(0.25 * fps) frames, a rope simulated with 480 / fps substeps a frame,
+    # neighbour searches within γ): 1e-6 fps would otherwise run for days, γ = 1e300 overflow.
+    # Below 1 fps a rope marker (ROPE_SPEED_MAX) can move 20 m between two frames, across any capture
+    # volume (capture_volume_m); no optical system records faster than 100 kHz; a search radius wider
+    # than the capture volume matches every point.
+    import math
+
+    from .errors import TrackError
+
+    min_fps, max_fps, capture_volume_m = 1.0, 100_000.0, 20.0
+    what = "check the file's frame rate (Export Frame Rate, DataRate, POINT:RATE)"
+    if not (math.isfinite(fps) and fps >= min_fps):
+        raise TrackError(f"frame rate {fps:g} fps is below {min_fps:g} fps: between two frames a rope marker could "
+                         f"move {ROPE_SPEED_MAX / fps:g} m, farther than any capture volume; {what}")
+    if fps > max_fps:
+        raise TrackError(f"frame rate {fps:g} fps is above {max_fps:g} fps, faster than any optical capture "
+                         f"system records; {what}")
+    if params.gamma_m is not None and not (math.isfinite(params.gamma_m) and 0 < params.gamma_m <= capture_volume_m):
+        raise TrackError(f"--gamma must be a positive length in metres up to {capture_volume_m:g} (a capture "
+                         f"volume; a wider search radius matches every point), got {params.gamma_m:g}")
     dt = 1.0 / fps
     # γ: noise floor plus the constant-velocity error over two frames (one missed sample).
     gamma = params.gamma_m if params.gamma_m is not None else MARKER_NOISE + 0.5 * ROPE_ACCEL_MAX * (2 * dt) ** 2
-    if not gamma > 0:
-        from .errors import TrackError
-
-        raise TrackError(f"--gamma must be a positive length in metres, got {gamma}")
+    if not 0 < gamma <= capture_volume_m:
+        raise TrackError(f"at {fps:g} fps the search radius γ would have to be {gamma:.0f} m (a rope marker "
+                         f"accelerating at {ROPE_ACCEL_MAX:g} m/s² strays that far from its predicted position over "
+                         f"two frames), wider than a capture volume ({capture_volume_m:g} m): the frame rate is "
+                         "probably wrong; if it is right, give the radius yourself (--gamma)")
     # A quarter of a second of an idle rope is plenty to average the rest spacing.
     window = params.init_window if params.init_window is not None else max(3, round(0.25 * fps))
     window = max(1, min(int(window), int(frames_after_init)))
