@@ -7,6 +7,7 @@ import importlib
 #: benchmark name -> (module, help). Each module has add_arguments(parser) and run(args) -> int.
 BENCHMARKS = {
     "read": ("ropemocap_addon.core.bench.read_bench", "reader throughput and memory vs pandas.read_csv"),
+    "fuzz": ("ropemocap_addon.core.bench.fuzz", "damaged files of every format read: counts of crashes and hangs"),
     "track": ("ropemocap_addon.core.bench.track_bench", "tracker frames/s and peak memory on long takes"),
     "accuracy": ("ropemocap_addon.core.bench.accuracy", "gap-repair error and labelling vs baselines"),
     "generalise": ("ropemocap_addon.core.bench.generalise",
