@@ -97,25 +97,25 @@ def test_a_box_around_the_whole_body_is_not_a_rope(take, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_convert_to_c3d_refuses_a_jump_to_frame_1e8(take, tmp_path, capsys):
-    path, _ = take
+def with_last_frame(path: Path, frame: str, out: Path) -> tuple[Path, int]:
+    """The take with its last row's frame number replaced by `frame`; -> (file, that row's line)."""
     lines = path.read_text().splitlines(keepends=True)
-    lines[-1] = "100000000," + lines[-1].split(",", 1)[1]
-    jump = tmp_path / "jump.csv"
-    jump.write_text("".join(lines))
+    lines[-1] = f"{frame}," + lines[-1].split(",", 1)[1]
+    out.write_text("".join(lines))
+    return out, len(lines)
+
+
+def test_convert_to_c3d_refuses_a_jump_to_frame_1e8(take, tmp_path, capsys):
+    jump, _ = with_last_frame(take[0], "100000000", tmp_path / "jump.csv")
     rc = main(["convert", str(jump), str(tmp_path / "jump.c3d")])
     one_line_error(capsys, rc, "jump.c3d", "GB", "jumps from frame")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["jump.csv"]
 
 
 def test_a_frame_number_from_2_63_on(take, tmp_path, capsys):
-    path, _ = take
-    lines = path.read_text().splitlines(keepends=True)
-    lines[-1] = "9223372036854775808," + lines[-1].split(",", 1)[1]
-    big = tmp_path / "big.csv"
-    big.write_text("".join(lines))
+    big, line = with_last_frame(take[0], "9223372036854775808", tmp_path / "big.csv")
     rc = main(["info", str(big)])
-    one_line_error(capsys, rc, f"line {len(lines)}, column 1", "2^53")
+    one_line_error(capsys, rc, f"line {line}, column 1", "2^53")
     assert "-9223372036854775808" not in capsys.readouterr().out
 
 
