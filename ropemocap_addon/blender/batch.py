@@ -12,7 +12,7 @@ PNGs and a contact sheet (optional). Each step is the function the add-on's
 operators call (import_session.load, track_ops.finish, recombine.recombine_take,
 render.preview), so the CLI and the panel cannot drift apart.
 
-A folder: every capture file in it (.csv, .c3d, .tsv) is built in its own
+A folder: every capture file in it (.csv, .c3d, .tsv, .trc) is built in its own
 process (bpy holds one scene per process), ``--jobs`` at a time; a take's
 skeleton is ``<take>.bvh`` or ``<take>.fbx`` beside it when there is one. One
 bad take is reported and the others go on. A summary table (take, frames,
@@ -36,7 +36,7 @@ from pathlib import Path
 from ..core.commands import track
 from ..core.errors import CommandError
 
-TAKE_EXTENSIONS = (".csv", ".c3d", ".tsv")
+TAKE_EXTENSIONS = (".csv", ".c3d", ".tsv", ".trc")  # as import_session.FILE_EXTENSIONS (no bpy here)
 SUMMARY_FIELDS = ("take", "frames", "traces", "invented_percent", "residual_mm", "seconds", "status", "blend", "sheet")
 #: the package's root folder (ropemocap_addon/) and the folder holding it
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -47,7 +47,7 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("session", metavar="SESSION",
-                        help="a capture file (.csv, .c3d, .tsv), or a folder of them (then --out is a folder)")
+                        help="a capture file (.csv, .c3d, .tsv, .trc), or a folder of them (then --out is a folder)")
     parser.add_argument("--out", required=True, metavar="OUT",
                         help="the .blend to write (a folder when SESSION is a folder)")
     parser.add_argument("--skeleton", metavar="SOLVED", help="a solved skeleton (.bvh or .fbx) to align and add; "
@@ -334,7 +334,7 @@ def build_folder(args) -> list[TakeSummary]:
     out_dir = Path(args.out).resolve()
     takes = find_takes(folder)
     if not takes:
-        raise CommandError(f"{folder}: no capture files (.csv, .c3d, .tsv) in this folder")
+        raise CommandError(f"{folder}: no capture files (.csv, .c3d, .tsv, .trc) in this folder")
     if args.jobs < 1:
         raise CommandError("--jobs must be at least 1")
     if args.skeleton:

@@ -1,13 +1,19 @@
-"""Collection "<take> Rope": the tracked rope as animated empties and a curve hooked to them.
+"""Collection "<take> Rope": the tracked rope as animated empties and a tube drawn live through them.
 
 * One empty per trace ("<take> Rope 01" = trace 0, the higher end at the init
   frame), keyed at every frame the tracker gave a position. Invented samples
   are marked by a keyed custom property ``ropemocap_invented`` (1 = the tracker
   estimated this frame, 0 = a real marker) and a keyed object colour
   (INVENTED_COLOUR / OBSERVED_COLOUR), both CONSTANT keys at transitions only.
-* A Curve object "<take> Rope Curve" with one spline point per trace, each
-  point moved by a Hook modifier onto its trace empty: the curve follows
-  the empties with no per-frame curve keys. Bevel depth = rope radius.
+* Two end objects, "<take> Rope End A/B" (rope_ends.py), where the rope
+  carries on past its end markers to its full length.
+* The rope object "<take> Rope Curve": a mesh of one vertex per knot (end A,
+  the traces, end B), each moved onto its object by a Hook modifier, and the
+  "Rope Mocap Rope" Geometry Nodes modifier (rope_nodes.py) that draws the
+  smooth curve through them (core.rope_curve) as a tube with a ball on each
+  marker, orange where seen and red near an invented marker. Nothing is keyed
+  per frame on it: move a trace empty and the rope follows. Its Resolution and
+  Radius inputs are driven by the panel's Resolution and Rope Radius.
 
 All lengths are Blender metres, Z-up, converted with the take's stored
 import options (import_session.to_blender).
@@ -20,12 +26,13 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core.tracker.api import INVENTED, TrackResult
-from . import anim_keys, empties, tags, timeline
+from . import anim_keys, empties, palette, rope_ends, rope_nodes, tags, timeline
 from .import_session import to_blender
 
-ROLES = ("rope", "rope_trace", "rope_curve")
-OBSERVED_COLOUR = (0.15, 0.8, 0.3, 1.0)
-INVENTED_COLOUR = (1.0, 0.15, 0.1, 1.0)
+ROLES = ("rope", "rope_trace", "rope_curve", "rope_end", "rope_end_direction")
+OBSERVED_COLOUR = palette.COLOURS["rope"]
+INVENTED_COLOUR = palette.COLOURS["invented"]
+MODIFIER = "Rope"
 
 
 def trace_name(take_name: str, j: int) -> str:
@@ -64,11 +71,22 @@ def _key_status(ob, frame_index, status, frames):
     anim_keys.key_vector(ob, "color", key_frames, colours, interpolation="CONSTANT", group="Rope Mocap")
 
 
-def build(context, take, result: TrackResult, options: dict, *, radius=0.005, resolution=4, smooth=False,
-          display_size=0.02):
+def rope_length(result: TrackResult, options: dict, typed_m: float = 0.0):
+    """(rope length, marked length) in metres: `typed_m` when given (> 0), else measured at the init
+    frame: the markers' rest spacing plus half a spacing past each end marker (markers at the middle
+    of equal sections, the usual marking)."""
+    rest = np.asarray(result.rest_spacing, dtype=np.float64) * float(options["scale"])
+    marked = float(rest.sum())
+    measured = marked + (float(rest.mean()) if len(rest) else 0.0)
+    return (float(typed_m) if typed_m and typed_m > 0 else measured), marked
+
+
+def build(context, take, result: TrackResult, options: dict, *, radius=0.005, resolution=12, display_size=0.02,
+          length_m: float = 0.0):
     """Replace the take's rope objects with new ones for `result`; returns the "<take> Rope" collection.
 
     `options`: the take's import options (units, up_axis, scale, start_frame).
+    `length_m`: the whole rope's length (0: measured, see :func:`rope_length`).
     """
     tags.remove_owned(ROLES, take)
     frames = timeline.scene_frames(result.frame_numbers, options["start_frame"])  # (F,)
@@ -86,37 +104,102 @@ def build(context, take, result: TrackResult, options: dict, *, radius=0.005, re
         if len(have):
             _key_status(ob, have, result.rope_status[have, j], frames)
         traces.append(ob)
-    if traces:
-        _curve(take, coll, traces, radius=radius, resolution=resolution, smooth=smooth)
+    if len(traces) >= 2:
+        rest = np.asarray(result.rest_spacing, dtype=np.float64) * float(options["scale"])
+        _rope_object(context, take, coll, traces, rest, rope_length(result, options, length_m), radius=radius,
+                     resolution=resolution, display_size=display_size)
     return coll
 
 
-def _curve(take, coll, traces, *, radius, resolution, smooth):
-    """The rope curve: one spline point per trace, each hooked to its trace empty."""
-    curve = bpy.data.curves.new(f"{take.name} Rope", 'CURVE')
-    curve.dimensions = '3D'
-    curve.bevel_depth = radius
-    curve.bevel_resolution = 2
-    curve.resolution_u = resolution
-    curve.use_fill_caps = True
-    tags.tag(curve, "rope_curve", take)
-    spline = curve.splines.new('NURBS' if smooth else 'POLY')
-    spline.points.add(len(traces) - 1)
-    # Points at the origin + identity hook inverse: each point sits exactly on its empty.
-    spline.points.foreach_set("co", np.tile(np.array([0.0, 0.0, 0.0, 1.0], dtype=np.float32), len(traces)))
-    if smooth:
-        spline.order_u = min(4, len(traces))
-        spline.use_endpoint_u = True
-    spline.resolution_u = resolution
-    ob = bpy.data.objects.new(f"{take.name} Rope Curve", curve)
+def knot_attributes(n_traces: int, rest) -> dict:
+    """The rope mesh's static point attributes (see rope_nodes), for knots [end A, traces, end B]
+    followed by one status probe per trace: {name: (data type, (V,) values)}."""
+    n_knots = n_traces + 2
+    knot = np.arange(n_knots)
+    rest_after = np.zeros(n_knots)
+    rest_after[1:n_traces] = rest  # the end segments (0) are as long as their chords
+    rest_before = np.r_[0.0, rest_after[:-1]]
+    probe = n_knots + np.clip(knot - 1, 0, n_traces - 1)  # an end shows its end marker's status
+    pad = np.zeros(n_traces)
+    return {
+        "rope_before": ('INT', np.r_[np.maximum(knot - 1, 0), pad]),
+        "rope_after": ('INT', np.r_[np.minimum(knot + 1, n_knots - 1), pad]),
+        "rope_rest_before": ('FLOAT', np.r_[rest_before, pad]),
+        "rope_rest_after": ('FLOAT', np.r_[rest_after, pad]),
+        "rope_probe": ('INT', np.r_[probe, pad]),
+        "rope_marker": ('FLOAT', np.r_[0.0, np.ones(n_traces), 0.0, pad]),
+    }
+
+
+def _rope_mesh(take, traces, rest):
+    """The rope object's mesh: knots at the origin (the hooks move them), edges along the rope, probes."""
+    n = len(traces)
+    n_knots = n + 2
+    mesh = bpy.data.meshes.new(f"{take.name} Rope")
+    tags.tag(mesh, "rope_curve", take)
+    edges = [(k, k + 1) for k in range(n_knots - 1)]
+    mesh.from_pydata([(0.0, 0.0, 0.0)] * (n_knots + n), edges, [])
+    for name, (kind, values) in knot_attributes(n, rest).items():
+        attr = mesh.attributes.new(name, kind, 'POINT')
+        attr.data.foreach_set("value", values.astype(np.int32 if kind == 'INT' else np.float32))
+    return mesh
+
+
+def _status_probes(rope, traces, n_knots):
+    """Shape key "Invented NN" per trace lifts its probe vertex to z = 1, driven by the trace's mark."""
+    rope.shape_key_add(name="Basis", from_mix=False)
+    for j, trace in enumerate(traces):
+        key = rope.shape_key_add(name=f"Invented {j + 1:02d}", from_mix=False)
+        key.data[n_knots + j].co = (0.0, 0.0, 1.0)
+        driver = key.driver_add("value").driver
+        driver.type = 'AVERAGE'
+        var = driver.variables.new()
+        var.type = 'SINGLE_PROP'
+        var.targets[0].id = trace
+        var.targets[0].data_path = '["ropemocap_invented"]'
+
+
+def _rope_object(context, take, coll, traces, rest, lengths, *, radius, resolution, display_size):
+    """The rope object: hooked knots [end A, traces, end B] and the Geometry Nodes tube.
+    `lengths`: (rope length, marked length), metres."""
+    ends = [rope_ends.make_end(take, coll, "A", traces[0], traces[1], display_size),
+            rope_ends.make_end(take, coll, "B", traces[-1], traces[-2], display_size)]
+    knots = [ends[0], *traces, ends[1]]
+    ob = bpy.data.objects.new(f"{take.name} Rope Curve", _rope_mesh(take, traces, rest))
     tags.tag(ob, "rope_curve", take)
     coll.objects.link(ob)
-    for j, empty in enumerate(traces):
-        hook = ob.modifiers.new(f"Hook {empty.name}", 'HOOK')
-        hook.object = empty
-        hook.vertex_indices_set([j])
-        hook.matrix_inverse = Matrix.Identity(4)
-        hook.center = (0.0, 0.0, 0.0)
+    rope_ends.set_rope_length(ob, *lengths)
+    for end in ends:
+        rope_ends.drive_extension(end, ob)
+    for k, target in enumerate(knots):
+        hook = ob.modifiers.new(f"Hook {target.name}", 'HOOK')
+        hook.object = target
+        hook.vertex_indices_set([k])
+        hook.matrix_inverse = Matrix.Identity(4)  # the knot sits at the origin: on its object exactly
         hook.falloff_type = 'NONE'
         hook.strength = 1.0
+    _status_probes(ob, traces, len(knots))
+    group = rope_nodes.rope_group()
+    mod = ob.modifiers.new(MODIFIER, 'NODES')
+    mod.node_group = group
+    for name, value in (("Resolution", int(resolution)), ("Radius", float(radius)),
+                        ("Rope Material", palette.material("rope")),
+                        ("Invented Material", palette.material("invented"))):
+        mod[rope_nodes.input_identifier(group, name)] = value
+    for mat in (palette.material("rope"), palette.material("invented")):
+        ob.data.materials.append(mat)  # so the material slots list them (the tube sets them per face)
     return ob
+
+
+def apply_display(scene, *, radius: float, resolution: int) -> int:
+    """Set the Radius and Resolution of every rope tube in `scene` (the panel's controls); returns how
+    many ropes changed."""
+    ropes = [ob for ob in scene.objects if tags.role_of(ob) == "rope_curve" and MODIFIER in ob.modifiers]
+    for ob in ropes:
+        mod = ob.modifiers[MODIFIER]
+        if mod.node_group is None:
+            continue
+        mod[rope_nodes.input_identifier(mod.node_group, "Radius")] = float(radius)
+        mod[rope_nodes.input_identifier(mod.node_group, "Resolution")] = int(resolution)
+        ob.update_tag()
+    return len(ropes)

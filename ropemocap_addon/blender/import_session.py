@@ -32,7 +32,7 @@ from ..core import linking, units
 from ..core.session import UNIT_TO_METRES, ReadError, Session
 from . import empties, marker_slots, properties, session_store, tags, timeline
 
-FILE_EXTENSIONS = (".csv", ".c3d", ".tsv")
+FILE_EXTENSIONS = (".csv", ".c3d", ".tsv", ".trc")
 
 #: "Marker Empties: Automatic" reuses empties above this many fragments. Blender's cost
 #: per object (first evaluation, every played frame) makes thousands of empties sluggish:
@@ -126,6 +126,8 @@ def build_take(context, session: Session, take_name: str, *, units_override="FIL
         take["ropemocap_frames"] = int(linked.n_frames)
         take["ropemocap_fps"] = float(linked.fps)
         take["ropemocap_fragments"] = len(linked.fragment_names)
+        take["ropemocap_first_frame"] = int(linked.frame_numbers[0])  # capture frame number at start_frame
+        take["ropemocap_start_frame"] = int(start_frame)
     except BaseException:
         remove_take(take)
         raise
@@ -223,14 +225,14 @@ IMPORT_OPTION_SECTIONS = (
 
 
 class ROPEMOCAP_OT_import_session(bpy.types.Operator, ImportHelper):
-    """Import a motion capture take (Motive CSV, C3D, TSV) as animated empties"""
+    """Import a motion capture take (Motive CSV, C3D, Qualisys TSV, OpenSim TRC) as animated empties"""
 
     bl_idname = "ropemocap.import_session"
     bl_label = "Import Rope Mocap Session"
     bl_options = {'REGISTER', 'UNDO', 'PRESET'}
 
     filename_ext = ".csv"
-    filter_glob: StringProperty(default="*.csv;*.c3d;*.tsv", options={'HIDDEN'})
+    filter_glob: StringProperty(default=";".join(f"*{ext}" for ext in FILE_EXTENSIONS), options={'HIDDEN'})
     # Several files (drag and drop, or shift-click in the browser) import as several takes.
     files: CollectionProperty(type=bpy.types.OperatorFileListElement, options={'HIDDEN', 'SKIP_SAVE'})
     directory: StringProperty(subtype='DIR_PATH', options={'HIDDEN', 'SKIP_SAVE'})
@@ -315,7 +317,7 @@ class ROPEMOCAP_OT_import_session(bpy.types.Operator, ImportHelper):
 
 
 def menu_func_import(self, context):
-    self.layout.operator(ROPEMOCAP_OT_import_session.bl_idname, text="Rope Mocap Session (.csv, .c3d, .tsv)")
+    self.layout.operator(ROPEMOCAP_OT_import_session.bl_idname, text="Rope Mocap Session (.csv, .c3d, .tsv, .trc)")
 
 
 class ROPEMOCAP_FH_import_session(bpy.types.FileHandler):

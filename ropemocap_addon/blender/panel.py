@@ -8,8 +8,31 @@ from __future__ import annotations
 
 import bpy
 
-from . import tags
+from . import raw_take, rope_ends, tags, timeline
 from .track_ops import MIN_ROPE_MARKERS
+
+#: what the labels of these panels must fit in at Blender's default sidebar width (220 px at UI scale 1,
+#: less the panel's margins), in pixels of the UI font; tests/blender/test_ui.py measures every label
+LABEL_WIDTH_PX = 200
+
+
+def short_name(take, name: str) -> str:
+    """`name` without the take's name in front ("Rope 05"): the sidebar is narrow."""
+    return name[len(take.name) + 1:] if take is not None and name.startswith(take.name + " ") else name
+
+
+def draw_raw_toggle(layout, context, take):
+    """The take collection's eye in the Outliner, as a "Raw Markers" checkbox (hidden once tracked)."""
+    layer = raw_take.layer_collection(context.view_layer, take)
+    if layer is not None:
+        layout.prop(layer, "hide_viewport", text="Raw Markers", invert_checkbox=True)
+
+
+def rope_object(take):
+    """The take's rope object (the tube), or None."""
+    if not tags.is_take(take):
+        return None
+    return next((ob for ob in bpy.data.objects if tags.role_of(ob) == "rope_curve" and tags.take_of(ob) == take), None)
 
 
 class ROPEMOCAP_UL_traces(bpy.types.UIList):
@@ -17,11 +40,7 @@ class ROPEMOCAP_UL_traces(bpy.types.UIList):
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
-        take = context.scene.ropemocap.take
-        label = item.name
-        if take is not None and label.startswith(take.name + " "):
-            label = label[len(take.name) + 1:]  # "Rope 05": the sidebar is narrow
-        row.label(text=label, icon='OUTLINER_OB_EMPTY')
+        row.label(text=short_name(context.scene.ropemocap.take, item.name), icon='OUTLINER_OB_EMPTY')
         sub = row.row()
         sub.alignment = 'RIGHT'
         sub.alert = item.invented_percent > 20.0
@@ -57,9 +76,11 @@ class ROPEMOCAP_PT_main(_RopeMocapPanel, bpy.types.Panel):
         if tags.is_take(take):
             n = sum(1 for ob in take.objects if tags.role_of(ob) == "marker")
             col = layout.column(align=True)
-            col.label(text=f"{n} marker empties, {take.get('ropemocap_fragments', n)} fragments", icon='EMPTY_DATA')
+            col.label(text=f"{n} marker empties", icon='EMPTY_DATA')
+            col.label(text=f"{take.get('ropemocap_fragments', n)} fragments", icon='BLANK1')
             col.label(text=f"{take.get('ropemocap_frames', 0)} frames at {take.get('ropemocap_fps', 0.0):g} fps",
                       icon='TIME')
+            draw_raw_toggle(layout, context, take)
 
 
 class ROPEMOCAP_PT_selection(_RopeMocapPanel, bpy.types.Panel):
@@ -73,16 +94,23 @@ class ROPEMOCAP_PT_selection(_RopeMocapPanel, bpy.types.Panel):
         col = layout.column(align=True)
         col.operator("ropemocap.set_rope_markers", icon='RESTRICT_SELECT_OFF')
         col.operator("ropemocap.auto_detect_rope", icon='VIEWZOOM')
+        at = timeline.take_frame_text(props.take, props.init_frame)
         if props.selection_mode == "AUTO":
-            layout.label(text=f"Auto-detect at frame {props.init_frame}", icon='INFO')
+            col = layout.column(align=True)
+            col.label(text="Auto-detect the rope", icon='INFO')
+            col.label(text=f"at frame {at}")
             return
         n = len(props.rope_markers)
         if n == 0:
-            layout.label(text="Lasso-select the rope's markers on a still frame", icon='INFO')
+            col = layout.column(align=True)
+            col.label(text="Lasso-select the rope's markers", icon='INFO')
+            col.label(text="on a frame where it hangs still")
             return
-        row = layout.row()
-        row.label(text=f"{n} markers at frame {props.init_frame}")
+        col = layout.column(align=True)
+        row = col.row()
+        row.label(text=f"{n} markers in rope order")
         row.prop(props, "show_order", text="", icon='HIDE_OFF' if props.show_order else 'HIDE_ON')
+        col.label(text=f"at frame {at}")
         layout.template_list("ROPEMOCAP_UL_markers", "", props, "rope_markers", props, "rope_markers_index", rows=3)
         layout.operator("ropemocap.select_rope_markers", icon='RESTRICT_SELECT_OFF')
 
@@ -93,23 +121,25 @@ class ROPEMOCAP_PT_parameters(_RopeMocapPanel, bpy.types.Panel):
     bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
+        # no property split: at the sidebar's default width its label column cuts "Max Temporary Markers"
         layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
         props = context.scene.ropemocap
         layout.prop(props, "method")
         layout.prop(props, "online")
         for auto, value in (("auto_gamma", "gamma_m"), ("auto_max_temp_markers", "max_temp_markers"),
                             ("auto_init_window", "init_window")):
-            row = layout.row(align=True, heading=props.bl_rna.properties[value].name)
+            col = layout.column(align=True)
+            col.label(text=props.bl_rna.properties[value].name)
+            row = col.row(align=True)
             row.prop(props, auto, text="Auto", toggle=True)
             sub = row.row(align=True)
             sub.active = not getattr(props, auto)
             sub.prop(props, value, text="")
         layout.separator()
-        layout.prop(props, "rope_radius")
-        layout.prop(props, "curve_resolution")
-        layout.prop(props, "smooth_curve")
+        col = layout.column(align=True)
+        col.prop(props, "rope_radius")
+        col.prop(props, "curve_resolution")
+        col.prop(props, "rope_length")
         layout.prop(props, "build_character")
 
 
@@ -126,8 +156,6 @@ class ROPEMOCAP_PT_track(_RopeMocapPanel, bpy.types.Panel):
         row.scale_y = 1.4
         row.enabled = ready
         row.operator("ropemocap.track_rope", icon='PLAY')
-        if props.last_report:
-            layout.label(text=props.last_report, icon='CHECKMARK')
 
 
 class ROPEMOCAP_PT_results(_RopeMocapPanel, bpy.types.Panel):
@@ -143,9 +171,14 @@ class ROPEMOCAP_PT_results(_RopeMocapPanel, bpy.types.Panel):
         props = context.scene.ropemocap
         col = layout.column(align=True)
         col.label(text=f"{len(props.results)} traces, {props.tracked_frames} frames")
-        col.label(text=f"Invented {props.invented_percent:.1f}%, longest gap {props.longest_gap} frames")
+        col.label(text=f"Invented {props.invented_percent:.1f}%")
+        col.label(text=f"Longest gap {props.longest_gap} frames")
         if props.character_count or props.noise_points:
-            col.label(text=f"{props.character_count} character trajectories, {props.noise_points} noise points")
+            col.label(text=f"{props.character_count} character trajectories")
+            col.label(text=f"{props.noise_points} noise points left out")
+        rope = rope_object(props.take)
+        if rope is not None and rope_ends.PROP_LENGTH in rope:
+            layout.prop(rope, f'["{rope_ends.PROP_LENGTH}"]', text="Rope Length")
         layout.template_list("ROPEMOCAP_UL_traces", "", props, "results", props, "results_index", rows=4)
         row = layout.row(align=True)
         op = row.operator("ropemocap.jump_to_gap", text="Previous Gap", icon='TRIA_LEFT')

@@ -39,6 +39,13 @@ def clear_selection(props):
     props.rope_markers.clear()
 
 
+def _rope_display_changed(self, context):
+    # the tracked ropes' tubes follow the panel's Radius and Resolution at once
+    from . import build_rope
+
+    build_rope.apply_display(context.scene, radius=self.rope_radius, resolution=self.curve_resolution)
+
+
 def clear_results(props):
     """Forget the last tracking run's results shown in the panel."""
     props.results.clear()
@@ -140,14 +147,17 @@ class ROPEMOCAP_PG_scene(bpy.types.PropertyGroup):
     # --- 4. building --------------------------------------------------------
     rope_radius: FloatProperty(
         name="Rope Radius", default=0.005, min=0.0, soft_max=0.05, subtype='DISTANCE', unit='LENGTH',
-        precision=4, description="Thickness of the rope curve (its bevel depth), in metres; 0 draws a line")
+        precision=4, update=_rope_display_changed,
+        description="Radius of the rope's tube, in metres (the tracked ropes in this scene change at once)")
     curve_resolution: IntProperty(
-        name="Resolution", default=4, min=1, max=64,
-        description="Curve points drawn between two rope markers (more is smoother, slower)")
-    smooth_curve: BoolProperty(
-        name="Smooth", default=False,
-        description="Draw the rope as a smooth NURBS through the traces' neighbourhood instead of straight "
-                    "segments from marker to marker")
+        name="Resolution", default=12, min=1, max=64, update=_rope_display_changed,
+        description="Curve points drawn between two rope markers: more is smoother and slower (the tracked "
+                    "ropes in this scene change at once)")
+    rope_length: FloatProperty(
+        name="Rope Length", default=0.0, min=0.0, soft_max=20.0, subtype='DISTANCE', unit='LENGTH', precision=3,
+        description="The whole rope's length, in metres, for the next Track Rope: its ends reach past the end "
+                    "markers along the rope. 0: measured at the init frame (the markers' spacing, plus half a "
+                    "spacing past each end marker)")
     build_character: BoolProperty(
         name="Character Empties", default=True,
         description="Also make one empty per character trajectory (the points that are not rope)")

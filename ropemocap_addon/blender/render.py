@@ -1,14 +1,16 @@
 """Pictures of a take: Workbench renders of chosen frames and a contact sheet.
 
-Empties and armatures do not render, so for each frame we make temporary
-stand-ins: a small octahedron per visible marker empty (charcoal for the
-character, orange for rope traces), a stick per bone of each armature
-(blue), and the rope curve itself gets a round
-bevel while rendering (red). Stand-in sizes are set in pixels (a marker a
-few pixels across whatever the take's extent). The camera is orthographic,
-fitted to what is drawn over the rendered frames as seen from its
-direction (a sphere around the bounding box leaves the figure small).
-Everything temporary is removed and every render setting put back
+The rope renders as it is (its Geometry Nodes tube, orange where seen and red
+near an invented marker); empties and armatures do not render, so for each
+frame we make temporary stand-ins: a small octahedron per visible marker
+empty (the character's dark blue, the raw take's grey) and a stick per bone of
+each armature (blue), all in the add-on's colour scheme (palette.py) and
+shown with their materials' colours. Stand-in sizes, and the rope's radius
+while rendering, are set in pixels (a marker a few pixels across whatever the
+take's extent). The camera is the take's own (stage.py) when asked, or an
+orthographic one fitted to what is drawn over the rendered frames as seen
+from its direction (a sphere around the bounding box leaves the figure
+small). Everything temporary is removed and every render setting put back
 afterwards, so the saved scene is unchanged. Workbench works headless (well
 under a second for a 480 x 360 frame on this kind of CPU machine); EEVEE
 does not.
@@ -28,15 +30,10 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from . import tags
+from . import build_rope, palette, tags
 
-#: Object colours (RGBA, Workbench "Object" colour mode).
-COLOURS = {
-    "marker": (0.12, 0.12, 0.12, 1.0),
-    "rope_trace": (1.0, 0.55, 0.1, 1.0),
-    "bone": (0.15, 0.4, 0.95, 1.0),
-    "rope_curve": (0.9, 0.08, 0.08, 1.0),
-}
+#: stand-in kind -> palette colour key
+STAND_IN_COLOURS = {"character_marker": "character_marker", "marker": "raw", "bone": "character"}
 BACKGROUND = (0.96, 0.96, 0.96)
 #: default preview size (pixels): six of them make a contact sheet about 1450 x 730
 PREVIEW_RESOLUTION = (480, 360)
@@ -104,27 +101,24 @@ def contact_sheet(image_paths, out_path, columns: int | None = None, gutter: int
 # --- stand-ins ---------------------------------------------------------------------
 
 
-def _marker_kind(ob) -> str | None:
-    role = tags.role_of(ob)
-    if ob.type != 'EMPTY' or role in (PROXY_ROLE, "rope_hold"):
-        return None
-    return "rope_trace" if role == "rope_trace" else "marker"
+#: empties drawn as markers, by role -> stand-in kind (the rope's own balls show its traces)
+MARKER_KINDS = {"marker": "marker", "character_marker": "character_marker"}
 
 
 def _visible_points(scene):
     """{kind: (P, 3) world positions} of the visible marker empties at the current frame.
 
     Once a take is tracked, its raw imported markers ("marker") are left out:
-    the character set and the rope traces show the same points, sorted.
+    the character set and the rope show the same points, sorted.
     """
-    out: dict[str, list] = {"marker": [], "rope_trace": []}
+    out: dict[str, list] = {kind: [] for kind in MARKER_KINDS.values()}
     tracked = {tags.take_of(ob) for ob in scene.objects
                if tags.role_of(ob) in ("character_marker", "rope_trace")}
     for ob in scene.objects:
-        kind = _marker_kind(ob)
-        if kind is None or ob.hide_viewport or ob.hide_render or ob.hide_get():
+        kind = MARKER_KINDS.get(tags.role_of(ob))
+        if kind is None or ob.type != 'EMPTY' or ob.hide_viewport or ob.hide_render or ob.hide_get():
             continue
-        if tags.role_of(ob) == "marker" and tags.take_of(ob) in tracked:
+        if kind == "marker" and tags.take_of(ob) in tracked:
             continue
         out[kind].append(tuple(ob.matrix_world.translation))
     return {k: np.asarray(v, dtype=np.float64).reshape(-1, 3) for k, v in out.items()}
@@ -142,11 +136,11 @@ def _bone_segments(scene):
     return np.asarray(segs, dtype=np.float64).reshape(-1, 2, 3)
 
 
-def _proxy_object(scene, name, verts, faces, colour):
+def _proxy_object(scene, name, verts, faces, kind):
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts.tolist(), [], faces.tolist())
+    mesh.materials.append(palette.material(STAND_IN_COLOURS[kind]))
     ob = bpy.data.objects.new(name, mesh)
-    ob.color = colour
     tags.tag(ob, PROXY_ROLE)
     tags.tag(mesh, PROXY_ROLE)
     scene.collection.objects.link(ob)
@@ -187,13 +181,13 @@ def make_stand_ins(scene, marker_radius=0.02, bone_radius=0.012) -> list:
     made = []
     for kind, pts in _visible_points(scene).items():
         if len(pts):
-            verts, faces = _octahedra(pts, marker_radius if kind == "marker" else marker_radius * 0.8)
-            made.append(_proxy_object(scene, f"_ropemocap_{kind}", verts, faces, COLOURS[kind]))
+            verts, faces = _octahedra(pts, marker_radius)
+            made.append(_proxy_object(scene, f"_ropemocap_{kind}", verts, faces, kind))
     segs = _bone_segments(scene)
     if len(segs):
         verts, faces = _sticks(segs, bone_radius)
         if len(verts):
-            made.append(_proxy_object(scene, "_ropemocap_bones", verts, faces, COLOURS["bone"]))
+            made.append(_proxy_object(scene, "_ropemocap_bones", verts, faces, "bone"))
     return made
 
 
@@ -209,7 +203,7 @@ def remove_stand_ins(objects) -> None:
 
 
 def scene_points(scene, frames) -> np.ndarray:
-    """(P, 3) world points of everything drawn over `frames` (markers, rope traces, bones)."""
+    """(P, 3) world points of everything drawn over `frames` (markers, the rope's knots, bones)."""
     pts = []
     for frame in frames:
         scene.frame_set(int(frame))
@@ -217,8 +211,9 @@ def scene_points(scene, frames) -> np.ndarray:
             pts.append(arr)
         segs = _bone_segments(scene)
         pts.append(segs.reshape(-1, 3))
-        # (not the rope curve's bound_box: a hooked curve reports its rest box, -1..1 m; the curve
-        # runs through the rope traces, which are in `pts` already)
+        # the rope's knots (traces and ends): the tube runs through them
+        pts.append(np.array([ob.matrix_world.translation[:] for ob in scene.objects
+                             if tags.role_of(ob) in ("rope_trace", "rope_end") and not ob.hide_viewport]))
     pts = [p for p in pts if len(p)]
     return np.concatenate(pts) if pts else np.zeros((1, 3))
 
@@ -234,14 +229,17 @@ def scene_bounds(scene, frames) -> tuple[np.ndarray, float]:
 CAMERA_DIRECTION = (1.2, -1.0, 0.35)
 
 
-def framing_camera(scene, frames, direction=CAMERA_DIRECTION, bounds=None, points=None, margin=0.06):
-    """A temporary orthographic camera from `direction` fitting everything drawn over `frames`.
+def framing_camera(scene, frames, direction=CAMERA_DIRECTION, bounds=None, points=None, margin=0.06,
+                   name="_ropemocap_camera", collection=None, role=PROXY_ROLE, take=None):
+    """An orthographic camera from `direction` fitting everything drawn over `frames`.
 
     points: (P, 3) what must be in view (default: :func:`scene_points`);
     `bounds` (centre, radius), when given instead, is fitted as a sphere.
     `margin`: share of the picture left free on each side. The camera's
     ortho_scale (metres across the picture's wider side) is stored on it as
-    ``cam.data.ortho_scale``.
+    ``cam.data.ortho_scale``. By default the camera is a temporary one (role
+    render_proxy) in the scene's root collection; stage.py makes the take's
+    own with another `name`, `collection`, `role` and `take`.
     """
     if points is None:
         if bounds is not None:
@@ -259,12 +257,13 @@ def framing_camera(scene, frames, direction=CAMERA_DIRECTION, bounds=None, point
     rx, ry = scene.render.resolution_x, scene.render.resolution_y
     # ortho_scale spans the wider side of the picture (sensor fit AUTO)
     across = max(width * rx / ry, height) if ry > rx else max(width, height * rx / ry)
-    cam_data = bpy.data.cameras.new("_ropemocap_camera")
+    cam_data = bpy.data.cameras.new(name)
     cam_data.type = 'ORTHO'
     cam_data.ortho_scale = across / (1.0 - 2.0 * margin)
-    cam = bpy.data.objects.new("_ropemocap_camera", cam_data)
-    tags.tag(cam, PROXY_ROLE)
-    scene.collection.objects.link(cam)
+    cam = bpy.data.objects.new(name, cam_data)
+    tags.tag(cam, role, take)
+    tags.tag(cam_data, role, take)
+    (collection or scene.collection).objects.link(cam)
     depth = hi[2] - lo[2]
     at = np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, hi[2] + 1.0])  # in front of everything
     cam.location = Vector(basis @ at)
@@ -299,15 +298,18 @@ def _restore(scene, saved):
     scene.frame_set(saved["frame"])
 
 
-def _bevel_curves(scene, depth):
-    """Give visible curves a round bevel of at least `depth` while rendering (a 5 mm rope is
-    under a pixel in a 320 x 240 picture of a whole take); returns what to put back."""
+def _thicken_ropes(scene, radius):
+    """Give every rope tube a radius of at least `radius` while rendering (a 5 mm rope is under a
+    pixel in a 320 x 240 picture of a whole take); returns what to put back."""
     changed = []
     for ob in scene.objects:
-        if ob.type == 'CURVE' and not ob.hide_render:
-            changed.append((ob, ob.data.bevel_depth, tuple(ob.color)))
-            ob.data.bevel_depth = max(ob.data.bevel_depth, depth)
-            ob.color = COLOURS["rope_curve"]
+        mod = ob.modifiers.get(build_rope.MODIFIER) if tags.role_of(ob) == "rope_curve" else None
+        if mod is None or mod.node_group is None:
+            continue
+        key = build_rope.rope_nodes.input_identifier(mod.node_group, "Radius")
+        changed.append((ob, key, float(mod[key])))
+        mod[key] = max(float(mod[key]), radius)
+        ob.update_tag()
     return changed
 
 
@@ -316,7 +318,8 @@ def render_frames(context, frames, out_dir, *, resolution=PREVIEW_RESOLUTION, pr
     """Render `frames` (scene frames) with Workbench to ``out_dir/<prefix>_<frame>.png``.
 
     A temporary camera frames everything drawn over these frames, unless
-    `use_scene_camera` and the scene has one. Returns the PNG paths.
+    `use_scene_camera` and the scene has one (then its orthographic scale,
+    or the bounds of what is drawn, sets the stand-ins' size). Returns the PNG paths.
     """
     scene = context.scene
     frames = [int(f) for f in frames]
@@ -325,7 +328,7 @@ def render_frames(context, frames, out_dir, *, resolution=PREVIEW_RESOLUTION, pr
     saved = _remember(scene)
     made_camera = None
     world = None
-    bevels = []
+    thickened = []
     paths = []
     try:
         r = scene.render
@@ -334,7 +337,7 @@ def render_frames(context, frames, out_dir, *, resolution=PREVIEW_RESOLUTION, pr
         r.resolution_percentage = 100
         r.image_settings.file_format = 'PNG'
         scene.display.shading.light = 'STUDIO'
-        scene.display.shading.color_type = 'OBJECT'
+        scene.display.shading.color_type = 'MATERIAL'  # the palette's materials: the viewport's colours
         scene.view_settings.view_transform = 'Standard'  # colours as given, not tone-mapped
         world = bpy.data.worlds.new("_ropemocap_world")
         world.color = BACKGROUND
@@ -345,10 +348,12 @@ def render_frames(context, frames, out_dir, *, resolution=PREVIEW_RESOLUTION, pr
             scene.camera = made_camera
             # metres per pixel: stand-ins a few pixels wide whatever the take's extent
             size = made_camera.data.ortho_scale / max(r.resolution_x, r.resolution_y)
+        elif scene.camera.data.type == 'ORTHO':
+            size = scene.camera.data.ortho_scale / max(r.resolution_x, r.resolution_y)
         else:
             _centre, radius = scene_bounds(scene, frames)
             size = 2.2 * radius / min(r.resolution_x, r.resolution_y)
-        bevels = _bevel_curves(scene, depth=1.6 * size)
+        thickened = _thicken_ropes(scene, radius=1.3 * size)
         for frame in frames:
             scene.frame_set(frame)
             stand_ins = make_stand_ins(scene, marker_radius=3.4 * size, bone_radius=1.3 * size)
@@ -360,9 +365,9 @@ def render_frames(context, frames, out_dir, *, resolution=PREVIEW_RESOLUTION, pr
             finally:
                 remove_stand_ins(stand_ins)
     finally:
-        for ob, depth, colour in bevels:
-            ob.data.bevel_depth = depth
-            ob.color = colour
+        for ob, key, radius in thickened:
+            ob.modifiers[build_rope.MODIFIER][key] = radius
+            ob.update_tag()
         _restore(scene, saved)
         if made_camera is not None:
             cam_data = made_camera.data

@@ -45,7 +45,8 @@ def owned(collection_of_ids, roles, take_collection):
 
 
 def remove_owned(roles, take_collection):
-    """Delete every object, curve, action and collection the add-on made in `roles` for the take.
+    """Delete every object (and its curve, mesh, camera or light), action and collection the add-on made
+    in `roles` for the take.
 
     Returns how many objects were removed. User data is untouched: only IDs
     carrying both tags are candidates.
@@ -54,7 +55,7 @@ def remove_owned(roles, take_collection):
     n = len(objects)
     for ob in objects:
         bpy.data.objects.remove(ob, do_unlink=True)
-    for datablocks in (bpy.data.curves, bpy.data.actions):
+    for datablocks in (bpy.data.curves, bpy.data.meshes, bpy.data.cameras, bpy.data.lights, bpy.data.actions):
         for idb in owned(datablocks, roles, take_collection):
             datablocks.remove(idb)
     for coll in owned(bpy.data.collections, roles, take_collection):

@@ -35,3 +35,25 @@ def fps_to_scene(fps: float) -> tuple[int, float]:
         return int(rounded), 1.0
     whole = int(np.ceil(fps))
     return whole, whole / fps
+
+
+def capture_frame(scene_frame: int, first_number: int, start_frame: int) -> int:
+    """The file's own frame number shown at `scene_frame` (the take's first frame `first_number` sits at
+    scene frame `start_frame`)."""
+    return int(scene_frame) - int(start_frame) + int(first_number)
+
+
+def frame_text(scene_frame: int, first_number: int, start_frame: int) -> str:
+    """How a frame is written everywhere in the add-on: the scene frame, and the capture file's frame
+    number beside it where they differ ("61 (capture 60)"), so the README's and the command line's
+    capture frame numbers and the timeline's scene frames can be matched at a glance."""
+    capture = capture_frame(scene_frame, first_number, start_frame)
+    return f"{int(scene_frame)}" if capture == int(scene_frame) else f"{int(scene_frame)} (capture {capture})"
+
+
+def take_frame_text(take, scene_frame: int) -> str:
+    """:func:`frame_text` for a take collection (its first capture frame and start frame are stored
+    on it at import); just the scene frame for a take imported without them."""
+    if take is None or "ropemocap_first_frame" not in take:
+        return f"{int(scene_frame)}"
+    return frame_text(scene_frame, int(take["ropemocap_first_frame"]), int(take["ropemocap_start_frame"]))

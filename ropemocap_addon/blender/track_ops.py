@@ -20,7 +20,18 @@ from bpy.props import BoolProperty, EnumProperty
 from ..core.errors import CommandError
 from ..core.tracker import chain
 from ..core.tracker.api import INVENTED, RopeSelection, TrackParams
-from . import anim_keys, build_character, build_rope, marker_slots, properties, session_store, tags, timeline
+from . import (
+    anim_keys,
+    build_character,
+    build_rope,
+    marker_slots,
+    properties,
+    raw_take,
+    session_store,
+    stage,
+    tags,
+    timeline,
+)
 from .import_session import to_blender
 
 MIN_ROPE_MARKERS = 3
@@ -43,8 +54,9 @@ def _frame_index(session, options, scene_frame):
     if k is None:
         first = int(timeline.scene_frames(session.frame_numbers[:1], options["start_frame"])[0])
         last = first + int(session.frame_numbers[-1] - session.frame_numbers[0])
-        raise UserError(f"frame {scene_frame} is not a frame of the take (it covers frames {first}-{last}): "
-                        "go to a frame inside the take")
+        numbers = session.frame_numbers
+        raise UserError(f"frame {scene_frame} is not a frame of the take (it covers frames {first}-{last}, "
+                        f"capture frames {int(numbers[0])}-{int(numbers[-1])}): go to a frame inside the take")
     return k
 
 
@@ -100,8 +112,9 @@ def pick_rope_markers(context, objects):
             present.append(session.fragment_names[frag])
             rows.append(position_of[frag])
     if len(present) < MIN_ROPE_MARKERS:
-        detail = f" ({len(absent)} selected empties have no marker at frame {frame})" if absent else ""
-        raise UserError(f"{len(present)} rope marker(s) selected at frame {frame}{detail}: lasso-select at "
+        at = timeline.take_frame_text(take, frame)
+        detail = f" ({len(absent)} selected empties have no marker at frame {at})" if absent else ""
+        raise UserError(f"{len(present)} rope marker(s) selected at frame {at}{detail}: lasso-select at "
                         f"least {MIN_ROPE_MARKERS} visible marker empties of the take '{take.name}' on a frame "
                         "where the rope hangs still")
     heights = to_blender(session.points[rows], options)[:, 2]
@@ -129,7 +142,7 @@ class ROPEMOCAP_OT_set_rope_markers(bpy.types.Operator):
         except (UserError, LookupError) as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
-        frame = context.scene.frame_current
+        frame = timeline.take_frame_text(context.scene.ropemocap.take, context.scene.frame_current)
         if absent:
             listed = ", ".join(absent[:5]) + (" ..." if len(absent) > 5 else "")
             self.report({'WARNING'}, f"{len(absent)} selected empties have no marker at frame {frame} and were "
@@ -165,7 +178,8 @@ class ROPEMOCAP_OT_select_rope_markers(bpy.types.Operator):
         wanted = marker_slots.empties_showing(take, session, lanes, [m.name for m in props.rope_markers], k)
         context.scene.frame_set(props.init_frame)
         found = _select_only(context, take, wanted)
-        self.report({'INFO'}, f"{found} rope markers selected at frame {props.init_frame}")
+        at = timeline.take_frame_text(take, props.init_frame)
+        self.report({'INFO'}, f"{found} rope markers selected at frame {at}")
         return {'FINISHED'}
 
 
@@ -216,10 +230,12 @@ class ROPEMOCAP_OT_auto_detect_rope(bpy.types.Operator):
             props.selection_mode = "AUTO"
             properties.clear_selection(props)
             props.init_frame = context.scene.frame_current
-            self.report({'INFO'}, f"Track Rope will find the rope by itself at frame {props.init_frame}")
+            at = timeline.take_frame_text(props.take, props.init_frame)
+            self.report({'INFO'}, f"Track Rope will find the rope by itself at frame {at}")
             return {'FINISHED'}
         names, note = found
-        self.report({'INFO'}, f"Found {len(names)} rope markers at frame {props.init_frame} (selected): {note}")
+        at = timeline.take_frame_text(props.take, props.init_frame)
+        self.report({'INFO'}, f"Found {len(names)} rope markers at frame {at} (selected): {note}")
         return {'FINISHED'}
 
 
@@ -301,7 +317,8 @@ def prepare(context) -> TrackJob:
         index_of = {session.fragment_names[i]: lo + n for n, i in enumerate(session.fragment_ids[lo:hi]) if i >= 0}
         missing = [n for n in names if n not in index_of]
         if missing:
-            raise UserError(f"rope markers {', '.join(missing[:5])} have no sample at frame {props.init_frame}: "
+            at = timeline.take_frame_text(take, props.init_frame)
+            raise UserError(f"rope markers {', '.join(missing[:5])} have no sample at frame {at}: "
                             "set the rope markers again")
         selection = RopeSelection(kind="ids", names=names,
                                   point_indices=np.array([index_of[n] for n in names], dtype=np.int64))
@@ -330,6 +347,14 @@ def _markers_in_trace_order(props, session, result):
     _store_rope_markers(props, [(n, old[n]) for n in names])
 
 
+def _take_extent(session, result, options):
+    """(P, 3) Blender metres: where the rope and the character go over the take (what the camera frames)."""
+    rope = to_blender(result.rope, options).reshape(-1, 3)
+    body = np.flatnonzero(np.asarray(result.point_track) >= 0)
+    body = body[:: max(1, len(body) // stage.MAX_POINTS)]
+    return np.concatenate([rope, to_blender(session.points[body], options)])
+
+
 def finish(context, job: TrackJob) -> str:
     """Build the rope (and character) objects from a finished job; returns the report line."""
     props = context.scene.ropemocap
@@ -338,12 +363,14 @@ def finish(context, job: TrackJob) -> str:
         raise UserError(f"the take '{job.take_name}' was removed or renamed while tracking: track it again")
     result = job.result
     build_rope.build(context, take, result, job.options, radius=props.rope_radius,
-                     resolution=props.curve_resolution, smooth=props.smooth_curve)
+                     resolution=props.curve_resolution, length_m=props.rope_length)
     n_char = noise = 0
     if props.build_character:
         _coll, n_char, noise = build_character.build(context, take, job.session, result, job.options)
     else:
         tags.remove_owned(build_character.ROLES, take)
+    stage.build(context, take, _take_extent(job.session, result, job.options))
+    raw_take.set_visible(context.view_layer, take, False)  # the traces and the character show its points
     _markers_in_trace_order(props, job.session, result)
     percent, longest = build_rope.trace_stats(result)
     properties.clear_results(props)
@@ -396,7 +423,7 @@ class ROPEMOCAP_OT_track_rope(bpy.types.Operator):
         except Exception as exc:  # a bug while building: keep no half-built rope
             take = bpy.data.collections.get(job.take_name)
             if tags.is_take(take):
-                tags.remove_owned(build_rope.ROLES + build_character.ROLES, take)
+                tags.remove_owned(build_rope.ROLES + build_character.ROLES + stage.ROLES, take)
             self.report({'ERROR'}, f"building the rope failed ({type(exc).__name__}: {exc}); please report this")
             return {'CANCELLED'}
         for note in getattr(job.result, "notes", []):
@@ -510,7 +537,8 @@ class ROPEMOCAP_OT_jump_to_gap(bpy.types.Operator):
         now = context.scene.frame_current
         target = ([f for f in starts if f < now][-1:] if self.previous else [f for f in starts if f > now][:1])
         if not target:
-            self.report({'INFO'}, f"no gap {'before' if self.previous else 'after'} frame {now}")
+            at = timeline.take_frame_text(take, now)
+            self.report({'INFO'}, f"no gap {'before' if self.previous else 'after'} frame {at}")
             return {'CANCELLED'}
         context.scene.frame_set(target[0])
         return {'FINISHED'}

@@ -1,8 +1,10 @@
-"""blender.build_rope / build_character from a hand-made TrackResult whose answer is known.
+"""blender.build_rope / build_character from hand-made TrackResults whose answer is known.
 
 The rope: 4 traces, 12 frames, positions in cm Y-up written down here; trace 2 invented
-on frames 3-5 and trace 0 on frame 10. The curve's evaluated points must sit on the
-traces (converted by hand: (x, y, z) cm -> (x, -z, y) / 100 m), every frame.
+on frames 3-5 and trace 0 on frame 10. The rope's hooked knots must sit on the traces
+(converted by hand: (x, y, z) cm -> (x, -z, y) / 100 m), every frame, and the tube drawn
+through them must be the curve core.rope_curve computes. A rope lying on a circle shows
+the shape: smooth (small turns per centimetre), its length kept.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import importlib.util
 
 import numpy as np
 import pytest
-from evaluated import evaluated_vertices
+from evaluated import evaluated_vertices, hooked_knots, nearest_distance
 
 from ropemocap_addon.core.session import Session
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED, TrackResult
@@ -24,7 +26,8 @@ pytestmark = [
 if importlib.util.find_spec("bpy") is not None:
     import bpy
 
-    from ropemocap_addon.blender import anim_keys, build_character, build_rope, import_session, tags
+    from ropemocap_addon.blender import anim_keys, build_character, build_rope, import_session, palette, rope_ends, tags
+    from ropemocap_addon.core import rope_curve
 
 F, R = 12, 4
 OPTIONS = {"units": "cm", "up_axis": "Y", "scale": 0.01, "start_frame": 1}
@@ -63,21 +66,47 @@ def rope_objects(take):
     return traces, curve
 
 
-def test_rope_curve_follows_the_traces_and_marks_invented(clean_scene):
+def circle_result(n_frames=3, n_traces=8, radius=0.3, spacing=0.2):
+    """Markers `spacing` apart on a circle (metres, Z up, at z = 1 m), drifting along x by 5 cm a frame."""
+    angle = np.arange(n_traces) * spacing / radius
+    rope = np.zeros((n_frames, n_traces, 3), np.float32)
+    rope[..., 0] = radius * np.cos(angle) + 0.05 * np.arange(n_frames)[:, None]
+    rope[..., 1] = radius * np.sin(angle)
+    rope[..., 2] = 1.0
+    status = np.full((n_frames, n_traces), OBSERVED, dtype=np.uint8)
+    return TrackResult(frame_numbers=np.arange(n_frames), rope=rope, rope_status=status,
+                       rope_point_index=np.zeros((n_frames, n_traces), np.int64), point_trace=np.zeros(0, np.int32),
+                       point_track=np.zeros(0, np.int32), rest_spacing=np.full(n_traces - 1, spacing), init_frame=0)
+
+
+METRES = {"units": "m", "up_axis": "Z", "scale": 1.0, "start_frame": 1}
+
+
+def centre_line(scene, rope, frame):
+    """The rope tube's evaluated points at `frame` with no thickness (Radius 0: every ring is one point)."""
+    scene.ropemocap.rope_radius = 0.0
+    scene.frame_set(frame)
+    return evaluated_vertices(rope)
+
+
+def test_rope_follows_the_traces_and_marks_invented(clean_scene):
     take = new_take()
     result = hand_result()
     coll = build_rope.build(bpy.context, take, result, OPTIONS, radius=0.0)
     assert coll.name == "Take Rope"
     traces, curves = rope_objects(take)
     assert [ob.name for ob in traces] == [f"Take Rope {j:02d}" for j in range(1, R + 1)]
-    assert len(curves) == 1 and len(curves[0].modifiers) == R
-    curve = curves[0]
-    # no per-frame curve keys: the curve object and its data are not animated
-    assert curve.animation_data is None and curve.data.animation_data is None
+    (rope,) = curves
+    hooks = [m.object.name for m in rope.modifiers if m.type == 'HOOK']
+    assert hooks == ["Take Rope End A"] + [ob.name for ob in traces] + ["Take Rope End B"]
+    # nothing keyed per frame on the rope: it follows its hooks
+    assert rope.animation_data is None and rope.data.animation_data is None
     expected = cm_y_up_to_blender(result.rope)  # (F, R, 3)
     for k in (0, 4, 7, 11):
         clean_scene.frame_set(1 + k)
-        assert evaluated_vertices(curve) == pytest.approx(expected[k], abs=1e-5)
+        assert hooked_knots(rope)[1:-1] == pytest.approx(expected[k], abs=1e-5)
+        # the tube passes within 1 mm of every trace point (its rings at the knots: on them)
+        assert nearest_distance(centre_line(clean_scene, rope, 1 + k), expected[k]).max() < 1e-3
         for j, ob in enumerate(traces):
             invented = result.rope_status[k, j] == INVENTED
             assert ob["ropemocap_invented"] == int(invented), (k, j)
@@ -88,20 +117,111 @@ def test_rope_curve_follows_the_traces_and_marks_invented(clean_scene):
     assert f.tolist() == [1, 4, 7] and v.tolist() == [0, 1, 0]
 
 
-def test_rope_bevel_and_smooth_options(clean_scene):
+def test_the_tube_is_the_core_curve_through_the_knots(clean_scene):
     take = new_take()
-    build_rope.build(bpy.context, take, hand_result(), OPTIONS, radius=0.01, resolution=6, smooth=True)
-    _traces, (curve,) = rope_objects(take)
-    assert curve.data.bevel_depth == pytest.approx(0.01)
-    assert curve.data.splines[0].type == 'NURBS' and curve.data.splines[0].resolution_u == 6
+    build_rope.build(bpy.context, take, circle_result(), METRES, resolution=20)
+    _traces, (rope,) = rope_objects(take)
+    clean_scene.ropemocap.curve_resolution = 20
+    pts = centre_line(clean_scene, rope, 2)
+    knots = hooked_knots(rope)
+    expected = rope_curve.evaluate(knots, np.r_[0.0, np.full(7, 0.2), 0.0], 20)  # the ends: as long as chords
+    assert nearest_distance(pts, expected).max() < 1e-5  # every point Blender draws is on the core's curve
+    assert nearest_distance(expected, pts).max() < 1e-5  # and the whole curve is drawn
+
+
+def test_the_rope_is_smooth_and_keeps_its_length(clean_scene):
+    take = new_take()
+    result = circle_result()
+    build_rope.build(bpy.context, take, result, METRES)
+    _traces, (rope,) = rope_objects(take)
+    clean_scene.ropemocap.curve_resolution = 40  # 5 mm steps on 20 cm segments
+    clean_scene.frame_set(2)
+    curve = rope_curve.evaluate(hooked_knots(rope), np.r_[0.0, np.full(7, 0.2), 0.0], 40)
+    assert nearest_distance(centre_line(clean_scene, rope, 2), curve).max() < 1e-5
+    # (the first and last trace segments turn into the straight ends: the circle lies between)
+    between_markers = curve[80:-80]
+    assert rope_curve.turning_angles(between_markers, 0.01).max() < 2.5  # deg per cm; the polyline: 38 at a marker
+    lengths = rope_curve.segment_lengths(hooked_knots(rope), np.r_[0.0, np.full(7, 0.2), 0.0])
+    assert lengths[1:-1] == pytest.approx(0.2, rel=0.02)  # rest length between neighbouring traces
+    # the whole rope: the markers' length plus half a spacing past each end marker (the default)
+    assert rope_curve.polyline_length(curve) == pytest.approx(7 * 0.2 + 0.2, rel=0.01)
+    assert rope[rope_ends.PROP_LENGTH] == pytest.approx(1.6)
+
+
+def test_rope_ends_carry_on_along_the_rope_to_its_length(clean_scene):
+    take = new_take()
+    result = circle_result()
+    build_rope.build(bpy.context, take, result, METRES, length_m=2.0)
+    _traces, (rope,) = rope_objects(take)
+    ends = rope_ends.end_objects(take)
+    assert [ob.name for ob in ends] == ["Take Rope End A", "Take Rope End B"]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+
+    def where(ob):
+        return np.array(ob.evaluated_get(depsgraph).matrix_world.translation)
+
+    for frame in (1, 3):
+        clean_scene.frame_set(frame)
+        pts = result.rope[frame - 1].astype(np.float64)
+        for end, (last, before) in zip(ends, ((pts[0], pts[1]), (pts[-1], pts[-2])), strict=True):
+            # (2.0 - 1.4) / 2 = 30 cm past the end marker, straight on along the last segment
+            assert where(end) == pytest.approx(rope_curve.extension_tip(last, before, 0.3), abs=1e-5)
+    rope[rope_ends.PROP_LENGTH] = 1.5  # a user types another length: the ends follow
+    rope.update_tag()
     clean_scene.frame_set(1)
-    pts = evaluated_vertices(curve)
-    ends = cm_y_up_to_blender(hand_result().rope[0, [0, -1]])
-    # a tube of radius 1 cm around the rope: every vertex within the rope's box grown by the radius
-    lo, hi = cm_y_up_to_blender(hand_result().rope[0]).min(0), cm_y_up_to_blender(hand_result().rope[0]).max(0)
-    assert np.all(pts >= lo - 0.0101) and np.all(pts <= hi + 0.0101)
-    assert len(pts) > 4 * 6  # a tube, not a line
-    assert np.linalg.norm(ends[0] - ends[1]) > 0
+    assert np.linalg.norm(where(ends[0]) - result.rope[0, 0]) == pytest.approx(0.05, abs=1e-5)
+
+
+def test_panel_resolution_and_radius_act_on_the_built_rope(clean_scene):
+    take = new_take()
+    build_rope.build(bpy.context, take, circle_result(), METRES)
+    _traces, (rope,) = rope_objects(take)
+    clean_scene.frame_set(1)
+    clean_scene.ropemocap.curve_resolution = 4
+    coarse = len(evaluated_vertices(rope))
+    clean_scene.ropemocap.curve_resolution = 16
+    assert len(evaluated_vertices(rope)) > coarse
+    for radius in (0.005, 0.02):
+        clean_scene.ropemocap.rope_radius = radius
+        knots = hooked_knots(rope)[1:-1]
+        # the tube's surface is `radius` from the curve (the marker balls twice that)
+        distances = nearest_distance(evaluated_vertices(rope), knots)
+        assert distances.min() == pytest.approx(radius, rel=0.02)
+
+
+def test_invented_stretch_coloured_on_the_rope_and_its_marker_ball(clean_scene):
+    take = new_take()
+    build_rope.build(bpy.context, take, hand_result(), OPTIONS, radius=0.01)
+    _traces, (rope,) = rope_objects(take)
+    seen, invented = palette.material("rope"), palette.material("invented")
+    # Solid mode shows a material's viewport colour, Material Preview and renders its node colour
+    assert tuple(invented.diffuse_color) == pytest.approx(palette.COLOURS["invented"])
+    assert tuple(seen.diffuse_color) == pytest.approx(palette.COLOURS["rope"])
+
+    def faces_by_material(frame):
+        clean_scene.frame_set(frame)
+        ev = rope.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        mesh = ev.to_mesh()
+        index = np.zeros(len(mesh.polygons), dtype=np.int32)
+        mesh.polygons.foreach_get("material_index", index)
+        centres = np.zeros(3 * len(mesh.polygons))
+        mesh.polygons.foreach_get("center", centres)
+        names = [m.name if m else None for m in mesh.materials]
+        out = {name: centres.reshape(-1, 3)[index == i] for i, name in enumerate(names)}
+        ev.to_mesh_clear()
+        return out
+
+    def nearest_trace(points, k):
+        traces = cm_y_up_to_blender(hand_result().rope[k])  # (R, 3)
+        return np.argmin(np.linalg.norm(points[:, None] - traces[None], axis=2), axis=1)
+
+    at = faces_by_material(5)  # trace 2 is invented on frames 3-5 (scene frames 4-6)
+    assert len(at.get(invented.name, [])) and len(at[seen.name])
+    assert set(nearest_trace(at[invented.name], 4)) == {2}  # red: the stretch around trace 2 only
+    assert 2 not in set(nearest_trace(at[seen.name], 4))
+    assert len(faces_by_material(2).get(invented.name, [])) == 0  # all seen on frame 1
+    at = faces_by_material(11)  # trace 0 invented on frame 10: red at that end of the rope
+    assert set(nearest_trace(at[invented.name], 10)) == {0}
 
 
 def test_character_empties_named_and_hidden_where_absent(clean_scene):
@@ -133,10 +253,12 @@ def test_rerun_replaces_only_own_objects(clean_scene):
     build_rope.build(bpy.context, other, hand_result(), OPTIONS)
     build_rope.build(bpy.context, take, hand_result(), OPTIONS)
     first = {ob.name for ob in rope_objects(take)[0]}
+    meshes = len(bpy.data.meshes)
     build_rope.build(bpy.context, take, hand_result(), OPTIONS)
     traces, curves = rope_objects(take)
     assert {ob.name for ob in traces} == first  # replaced, not duplicated as ".001"
-    assert len(curves) == 1
+    assert len(curves) == 1 and len(bpy.data.meshes) == meshes
+    assert len(rope_ends.end_objects(take)) == 2
     assert len(rope_objects(other)[0]) == R and len(rope_objects(other)[1]) == 1
     assert "My Camera Target" in bpy.data.objects
     assert [c.name for c in bpy.data.collections if tags.role_of(c) == "rope"].count("Take Rope") == 1

@@ -162,7 +162,8 @@ def test_workbench_render_shows_the_rope_and_leaves_the_scene_as_it_was(register
     assert [p.name for p in paths] == ["frame_00011.png", "frame_00040.png"]
     img = render.read_image_pixels(paths[0])
     assert img.shape == (120, 160, 4)
-    red = (img[..., 0] > 0.45) & (img[..., 0] > 2 * img[..., 1]) & (img[..., 0] > 2 * img[..., 2])  # rope curve
-    grey = (np.ptp(img[..., :3], axis=2) < 0.05) & (img[..., 0] < 0.8)  # character markers on a light ground
-    assert red.sum() > 10 and grey.sum() > 10
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    orange = (r > 0.4) & (r > 1.25 * g) & (g > 1.5 * b)  # the rope's tube (palette "rope"), seen, shaded
+    blue = (b > r + 0.1) & (b > g)  # the character's markers (palette "character_marker")
+    assert orange.sum() > 5 and blue.sum() > 2
     assert (scene.render.engine, scene.camera, len(bpy.data.objects)) == (engine, camera, n_objects)

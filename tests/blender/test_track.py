@@ -1,8 +1,8 @@
 """The whole flow in a headless scene: import, set the rope markers, Track Rope, results, undo, save/reload.
 
-The capture (tests/blender/rope_scene.py) has a known rope: the curve's evaluated
-points must equal the true marker positions on observed frames (converted by
-hand: mm, Y-up -> (x, -z, y) / 1000 m), and the invented marks must be exactly
+The capture (tests/blender/rope_scene.py) has a known rope: the rope's hooked knots
+(and so the curve through them) must equal the true marker positions on observed frames
+(converted by hand: mm, Y-up -> (x, -z, y) / 1000 m), and the invented marks must be exactly
 where rope marker 5 is occluded (file frames 120-125 = scene frames 121-126).
 """
 
@@ -12,7 +12,7 @@ import importlib.util
 
 import numpy as np
 import pytest
-from evaluated import evaluated_vertices
+from evaluated import evaluated_vertices, hooked_knots, nearest_distance
 from rope_scene import GAP, N_FRAMES, N_ROPE, make_session
 
 pytestmark = [
@@ -57,7 +57,7 @@ def rope_curve(take):
 
 def test_track_builds_rope_on_the_true_positions(scene_with_take):
     scene, take, _session, rope = scene_with_take
-    scene.ropemocap.rope_radius = 0.0  # a line: the evaluated mesh's vertices are the curve points
+    scene.ropemocap.rope_radius = 0.0  # a line: the evaluated tube's vertices are the curve points
     assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
     traces = rope_traces(take)
     assert len(traces) == N_ROPE
@@ -65,7 +65,8 @@ def test_track_builds_rope_on_the_true_positions(scene_with_take):
     truth = mm_y_up_to_blender(rope)
     for k in (0, 10, 80, 119, 122, 160, N_FRAMES - 1):
         scene.frame_set(k + 1)
-        pts = evaluated_vertices(curve)
+        pts = hooked_knots(curve)[1:-1]  # [end A, traces, end B]
+        assert nearest_distance(evaluated_vertices(curve), pts).max() < 1e-3  # the tube passes through them
         if k in GAP[1]:
             observed = [j for j in range(N_ROPE) if j != GAP[0]]
             assert pts[observed] == pytest.approx(truth[k, observed], abs=1e-5)
@@ -138,10 +139,10 @@ def test_rerun_replaces_only_its_objects_and_keeps_user_objects(scene_with_take)
     scene.collection.objects.link(user)
     bpy.ops.ropemocap.track_rope()
     names = sorted(ob.name for ob in bpy.data.objects)
-    scene.ropemocap.smooth_curve = True
+    scene.ropemocap.rope_length = 2.0
     bpy.ops.ropemocap.track_rope()
     assert sorted(ob.name for ob in bpy.data.objects) == names
-    assert rope_curve(take).data.splines[0].type == 'NURBS'
+    assert rope_curve(take)["ropemocap_rope_length"] == pytest.approx(2.0)
     assert "User Prop" in bpy.data.objects and len(take.objects) == len(set(take.objects))
 
 
@@ -274,8 +275,34 @@ def test_sample_session_end_to_end_against_ground_truth(clean_scene):
     expected = mm_y_up_to_blender(direct.rope)  # the file is in mm, Y up (sample_sessions/README.md)
     for k in range(0, truth.n_frames, 97):
         clean_scene.frame_set(1 + int(truth.frame_numbers[k]) - first)
-        assert evaluated_vertices(curve) == pytest.approx(expected[k], abs=1e-5), k
+        assert hooked_knots(curve)[1:-1] == pytest.approx(expected[k], abs=1e-5), k
         assert [ob["ropemocap_invented"] for ob in traces] == (direct.rope_status[k] == 1).astype(int).tolist()
     # at the idle frame every trace is on its true rope marker (within the capture noise, ~1 mm)
     clean_scene.frame_set(1 + truth.idle_frame - first)
-    assert evaluated_vertices(curve) == pytest.approx(mm_y_up_to_blender(truth.rope[truth.idle_index]), abs=0.005)
+    truth_at_idle = mm_y_up_to_blender(truth.rope[truth.idle_index])
+    assert hooked_knots(curve)[1:-1] == pytest.approx(truth_at_idle, abs=0.005)
+
+
+def test_after_tracking_the_raw_take_is_hidden_and_a_stage_frames_it(scene_with_take):
+    """The raw empties would draw every marker a second time over the traces and the character set:
+    Track Rope hides the take collection (its eye in the Outliner, the panel's Raw Markers toggle)."""
+    from ropemocap_addon.blender import raw_take
+
+    scene, take, _session, rope = scene_with_take
+    raw = next(ob for ob in take.objects if tags.role_of(ob) == "marker" and not ob.hide_viewport)
+    assert raw.visible_get()
+    assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
+    layer = raw_take.layer_collection(bpy.context.view_layer, take)
+    assert layer.hide_viewport and not raw.visible_get()
+    assert all(ob.visible_get() for ob in rope_traces(take) if not ob.hide_viewport)
+    layer.hide_viewport = False  # the toggle
+    assert raw.visible_get()
+    # a camera and a light framing the take, the camera the scene's
+    stage = {ob.type: ob for ob in bpy.data.objects if tags.role_of(ob) == "stage" and tags.take_of(ob) == take}
+    assert set(stage) == {"CAMERA", "LIGHT"} and scene.camera == stage["CAMERA"]
+    from bpy_extras.object_utils import world_to_camera_view
+
+    scene.frame_set(60)
+    for point in mm_y_up_to_blender(rope[59]):  # the rope is inside the picture
+        x, y, _z = world_to_camera_view(scene, stage["CAMERA"], __import__("mathutils").Vector(point))
+        assert 0.0 < x < 1.0 and 0.0 < y < 1.0

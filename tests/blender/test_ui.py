@@ -61,8 +61,12 @@ class Recorder:
         def call(*args, **kw):
             if name == "prop":
                 self.log["props"].append((args[0], args[1]))
+                self.log.setdefault("texts", []).append((kw.get("text"), kw.get("icon")))
+            elif name == "label":
+                self.log.setdefault("texts", []).append((kw.get("text", args[0] if args else ""), kw.get("icon")))
             elif name == "operator":
                 self.log["operators"].append(args[0])
+                self.log.setdefault("texts", []).append((kw.get("text"), kw.get("icon")))
                 return OpProps()
             elif name == "template_list":
                 self.log["props"].append((args[2], args[3]))
@@ -142,3 +146,69 @@ def test_import_options_side_panel_shows_real_options():
     for option in ("units_override", "global_scale", "up_axis_override", "set_scene_fps", "set_frame_range",
                    "start_frame", "display_type", "display_size", "marker_empties"):
         assert option in shown, option
+
+
+def test_import_browser_offers_every_reader_the_add_on_has():
+    glob = bpy.ops.ropemocap.import_session.get_rna_type().properties["filter_glob"].default
+    assert set(glob.split(";")) == {"*.csv", "*.c3d", "*.tsv", "*.trc"}
+    assert import_session.ROPEMOCAP_FH_import_session.bl_file_extensions == ".csv;.c3d;.tsv;.trc"
+
+
+def _tracked_take_with_a_skeleton(scene):
+    """A tracked rope_scene take, plus a stand-in skeleton carrying long values (what the panels show)."""
+    from rope_scene import make_session
+
+    from ropemocap_addon.blender import recombine, tags
+
+    session, _rope, names = make_session()
+    take = import_session.build_take(bpy.context, session, "A Rather Long Take Name 2026-12-17")
+    scene.frame_set(11)
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(ob.get("ropemocap_fragment") in names)
+    bpy.ops.ropemocap.set_rope_markers()
+    bpy.ops.ropemocap.track_rope()
+    props = scene.ropemocap
+    props.tracked_frames, props.invented_percent, props.longest_gap = 72000, 100.0, 71999
+    props.character_count, props.noise_points = 1234, 123456
+    take["ropemocap_fragments"], take["ropemocap_frames"], take["ropemocap_fps"] = 71830, 72000, 119.88
+    arm = bpy.data.objects.new(f"{take.name} Skeleton", bpy.data.armatures.new("skeleton"))
+    scene.collection.objects.link(arm)
+    tags.tag(arm, "skeleton", take)
+    arm[recombine.PROP_RESIDUAL], arm[recombine.PROP_SPREAD], arm[recombine.PROP_OFFSET] = 0.1234, 0.0567, -1234.5
+    arm[recombine.PROP_RATE] = 119.88
+    arm[recombine.PROP_HOLDS] = f"{take.name} Rope 01 -> RightHandThumb1 (100%); {take.name} Rope 08 -> LeftHand (61%)"
+    return take
+
+
+@pytest.mark.parametrize("auto_detect", [False, True])
+def test_no_label_is_cut_off_at_the_default_sidebar_width(clean_scene, auto_detect):
+    """Every text the sidebar's panels draw, at its longest (long take names, five-digit frames and counts),
+    fits the width Blender gives a label in its default sidebar (measured in the UI font)."""
+    import blf
+
+    from ropemocap_addon.blender import recombine_ops
+
+    _tracked_take_with_a_skeleton(clean_scene)
+    props = clean_scene.ropemocap
+    props.init_frame = 71999
+    if auto_detect:
+        props.selection_mode = "AUTO"
+    log = {"props": [], "operators": []}
+
+    class Ctx:
+        scene = clean_scene
+        view_layer = bpy.context.view_layer
+
+    for cls in panel.classes + (recombine_ops.ROPEMOCAP_PT_recombine,):
+        if issubclass(cls, bpy.types.Panel):
+            cls.draw(type("P", (), {"layout": Recorder(log)})(), Ctx)
+    for item in props.results:
+        panel.ROPEMOCAP_UL_traces.draw_item(None, Ctx, Recorder(log), props, item, 0, props, "", 0)
+    for i, item in enumerate(props.rope_markers):
+        panel.ROPEMOCAP_UL_markers.draw_item(None, Ctx, Recorder(log), props, item, 0, props, "", i)
+    blf.size(0, 11)  # Blender's UI font at scale 1
+    shown = [(text, icon) for text, icon in log["texts"] if text]
+    assert len(shown) > 20
+    too_long = [text for text, icon in shown
+                if blf.dimensions(0, text)[0] + (20 if icon else 0) > panel.LABEL_WIDTH_PX]
+    assert not too_long, too_long
