@@ -29,12 +29,15 @@ the skeleton on the capture's clock and in its space:
   even when aligned) and how much that distance varies over the take (near 0
   when aligned), stored on the armature (``ropemocap_residual_m``,
   ``ropemocap_spread_m``) for the panel.
-* Rope ends: an end that stays within a radius of a hand bone for most of
-  the take follows that bone while it is held (Copy Location onto an empty
-  parented to the bone, influence keyed on the held frames). The radius
+* Rope ends: an end whose end trace stays within a radius of a hand bone for
+  most of the take is held by that hand: the rope's end object follows the
+  bone at one constant offset found from the take (hand_holds.py). The radius
   comes from the rope by default (:func:`ropemocap_addon.core.align.hold_radius`:
   a hand's reach plus the end segment's length), so a rope held by a handle,
   or marked some way from its end, is found too.
+* Names: each character trajectory riding a bone rigidly is named after it
+  (name_markers.py); the armature is called "<take> Skeleton" and lives in
+  the collection "<take> Skeleton".
 
 Coordinates here are Blender world metres, Z up. "Capture index" k is the
 k-th frame on the take's contiguous frame grid (file frame number minus the
@@ -50,11 +53,12 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from mathutils import Matrix, Vector
 
 from ..core import align
 from ..core.session import UNIT_TO_METRES
-from . import anim_keys, tags
+from . import anim_keys, hand_holds, name_markers, rope_ends, tags
+from .hand_holds import Attachment, attach_rope_ends, find_rope_holds  # noqa: F401  (the recombine API)
+from .pose_sampling import sample_bone_heads, sample_object_paths  # noqa: F401
 
 SKELETON_EXTENSIONS = (".bvh", ".fbx")
 
@@ -217,50 +221,6 @@ def action_frame_range(armature) -> tuple[int, int]:
     return int(math.floor(min(frames) + 1e-6)), int(math.ceil(max(frames) - 1e-6))
 
 
-def sample_bone_heads(scene, armature, bone_names, frames) -> np.ndarray:
-    """(len(frames), J, 3) world positions (metres) of the bones' heads at the given scene frames."""
-    frame_before = scene.frame_current
-    out = np.empty((len(frames), len(bone_names), 3), dtype=np.float64)
-    bones = [armature.pose.bones[name] for name in bone_names]
-    for i, frame in enumerate(frames):
-        whole = int(math.floor(frame))
-        scene.frame_set(whole, subframe=float(frame - whole))
-        mw = armature.matrix_world
-        for j, pb in enumerate(bones):
-            out[i, j] = mw @ pb.head
-    scene.frame_set(frame_before)
-    return out
-
-
-def sample_bone_matrices(scene, armature, bone_name, frames) -> np.ndarray:
-    """(len(frames), 4, 4) world matrices of a pose bone at the given scene frames."""
-    frame_before = scene.frame_current
-    pb = armature.pose.bones[bone_name]
-    out = np.empty((len(frames), 4, 4), dtype=np.float64)
-    for i, frame in enumerate(frames):
-        scene.frame_set(int(frame))
-        out[i] = np.array(armature.matrix_world @ pb.matrix)
-    scene.frame_set(frame_before)
-    return out
-
-
-def sample_object_paths(scene, objects, frames) -> np.ndarray:
-    """(len(frames), M, 3) world positions of objects at scene frames; NaN where hidden.
-
-    What the panel uses when the character markers exist only as animated
-    empties (a hidden empty is a gap in its trajectory).
-    """
-    frame_before = scene.frame_current
-    out = np.full((len(frames), len(objects), 3), np.nan, dtype=np.float64)
-    for i, frame in enumerate(frames):
-        scene.frame_set(int(frame))
-        for m, ob in enumerate(objects):
-            if not ob.hide_viewport:
-                out[i, m] = ob.matrix_world.translation
-    scene.frame_set(frame_before)
-    return out
-
-
 # --- alignment ------------------------------------------------------------------------
 
 
@@ -344,132 +304,6 @@ def report_alignment(result: SkeletonAlignment, report) -> None:
                             f"{result.margin:.2f}x worse): check it, or give it by hand")
 
 
-# --- rope ends to hands ---------------------------------------------------------------
-
-
-@dataclass
-class Attachment:
-    rope_end: str  #: the rope end object's name
-    bone: str  #: the hand bone it follows
-    fraction: float  #: share of the take the end was within the radius of the hand
-    mean_distance_m: float
-
-
-def hand_bones(armature) -> list[str]:
-    names = [b.name for b in armature.data.bones]
-    return [names[i] for i in align.pick_joints(names, align.HAND_WORDS)]
-
-
-def find_rope_holds(context, armature, rope_ends, frames, *, radius_m: float | None = None,
-                    min_fraction: float = 0.6, rope_paths=None, neighbours=None):
-    """Which rope end objects stay within a radius of a hand bone for most of the take.
-
-    rope_ends: objects (usually the first and last rope trace); frames: scene
-    frames to compare at; rope_paths: optional (len(frames), E, 3) known
-    positions (otherwise sampled from the objects). radius_m: metres, or
-    None: per end from the rope (:func:`ropemocap_addon.core.align.hold_radius`
-    with `neighbours`, the trace next to each end; without them, a hand's
-    reach plus 20 cm). Returns a list of (rope end object, bone name, HandHold).
-    """
-    hands = hand_bones(armature)
-    if not hands or not rope_ends:
-        return []
-    scene = context.scene
-    hand_paths = sample_bone_heads(scene, armature, hands, frames)
-    if rope_paths is None:
-        rope_paths = sample_object_paths(scene, rope_ends, frames)
-    if radius_m is None and neighbours:
-        radius_m = align.hold_radius(rope_paths, sample_object_paths(scene, neighbours, frames))
-    elif radius_m is None:
-        radius_m = align.HAND_REACH_M + 0.2
-    holds = align.find_hand_holds(rope_paths, hand_paths, radius=radius_m, min_fraction=min_fraction)
-    return [(rope_ends[h.rope_end], hands[h.hand], h) for h in holds]
-
-
-def attach_to_bone(context, rope_end, armature, bone_name, frames, held=None, take=None) -> bpy.types.Object:
-    """Make `rope_end` follow `bone_name` while it is held, moving as it moved relative to the bone.
-
-    frames: (G,) scene frames; held: (G,) bool, the frames the hand holds the
-    end (None: all). A small empty ("<rope end> hold") is parented to the
-    bone; its location is keyed, on every held frame, to the rope end's
-    tracked position in the bone's own space (rest value: the mean of those),
-    so with this skeleton the end stays exactly where it was tracked, and with
-    a retargeted one it keeps its motion relative to the hand (a rope end
-    marked on the rope some way past the grip swings about the fist: a fixed
-    offset would pin it up to a segment's length off). The rope end gets a
-    Copy Location constraint "Hold" onto the empty, its influence keyed 1
-    where held and 0 elsewhere (CONSTANT keys at the changes only). The
-    tracked keys stay (mute the constraint to see them); the hook on the rope
-    curve follows the end. When the skeleton is retargeted, parent the hold
-    empty to the new hand bone.
-    """
-    frames = np.asarray(frames)
-    held = np.ones(len(frames), dtype=bool) if held is None else np.asarray(held, dtype=bool)
-    for con in [c for c in rope_end.constraints if c.name == "Hold"]:
-        rope_end.constraints.remove(con)  # measure the tracked position, not an old hold
-    scene = context.scene
-    frame_before = scene.frame_current
-    pb = armature.pose.bones[bone_name]
-    local = []
-    for frame in frames[held]:
-        scene.frame_set(int(frame))
-        # bone-parented children sit at the bone's tail: child world = arm @ pose @ T(0, length, 0) @ local
-        tail_space = armature.matrix_world @ pb.matrix @ Matrix.Translation((0.0, pb.bone.length, 0.0))
-        local.append(np.array(tail_space.inverted() @ rope_end.matrix_world.translation))
-    scene.frame_set(frame_before)
-    hold = bpy.data.objects.new(f"{rope_end.name} hold", None)
-    hold.empty_display_type = 'SPHERE'
-    hold.empty_display_size = 0.02
-    tags.tag(hold, "rope_hold", take)
-    for coll in rope_end.users_collection:
-        coll.objects.link(hold)
-    hold.parent = armature
-    hold.parent_type = 'BONE'
-    hold.parent_bone = bone_name
-    hold.matrix_parent_inverse = Matrix.Identity(4)
-    hold.location = Vector(np.mean(local, axis=0))
-    anim_keys.key_vector(hold, "location", frames[held], np.asarray(local, dtype=np.float64).reshape(-1, 3))
-    con = rope_end.constraints.new('COPY_LOCATION')
-    con.name = "Hold"
-    con.target = hold
-    path = 'constraints["Hold"].influence'
-    old = anim_keys.find_fcurve(rope_end, path, 0)
-    if old is not None:
-        old.keyframe_points.clear()
-    if not held.all():
-        change = np.r_[True, held[1:] != held[:-1]]
-        fc = old or anim_keys.new_fcurve(rope_end, path, 0, group="Rope Mocap")
-        anim_keys.set_keys(fc, frames[change], held[change].astype(np.float32), interpolation="CONSTANT")
-    return hold
-
-
-def attach_rope_ends(context, armature, rope_ends, frames, *, radius_m: float | None = None,
-                     min_fraction: float = 0.6, min_run: int = 30, rope_paths=None, neighbours=None, report=None,
-                     take=None) -> list[Attachment]:
-    """Attach every rope end held by a hand (see :func:`find_rope_holds`) to that hand, while held.
-
-    min_run: holds and releases shorter than this many frames are ignored
-    (a flicker of the distance around the radius is not a release).
-    """
-    attached = []
-    for rope_end, bone, hold in find_rope_holds(context, armature, rope_ends, frames, radius_m=radius_m,
-                                                min_fraction=min_fraction, rope_paths=rope_paths,
-                                                neighbours=neighbours):
-        held = align.clean_runs(hold.near, min_run)
-        if not held.any():  # only brief holds, each shorter than min_run
-            continue
-        attach_to_bone(context, rope_end, armature, bone, frames, held=held, take=take)
-        attached.append(Attachment(rope_end.name, bone, hold.fraction, hold.mean_distance))
-        if report is not None:
-            report({'INFO'}, f"{rope_end.name} follows {bone} (within {hold.radius * 100:.0f} cm for "
-                             f"{hold.fraction:.0%} of the take, {hold.mean_distance * 1000:.0f} mm on average)")
-    if not attached and report is not None:
-        within = "its hold radius" if radius_m is None else f"{radius_m * 100:g} cm"
-        report({'WARNING'}, f"no rope end stays within {within} of a hand for {min_fraction:.0%} "
-                            "of the take: nothing attached")
-    return attached
-
-
 # --- one take, as the panel and the batch use it ----------------------------------------
 
 
@@ -493,13 +327,15 @@ def on_grid(frame_numbers, values) -> np.ndarray:
 
 
 def character_markers_from_scene(context, take):
-    """(G, M, 3) character marker paths on the take's grid (sampled from its empties) and their names."""
+    """(G, C, 3) character marker paths on the take's grid (sampled from its empties), in trajectory
+    order, and their names."""
     from . import session_store
 
-    markers = sorted(_take_objects(take, "character_marker"), key=lambda ob: ob.name)
-    if not markers:
+    objects = name_markers.character_objects(take)
+    if not objects:
         raise SkeletonError(f"the take '{take.name}' has no character markers yet: track the rope first "
                             "(Track Rope builds the character set)")
+    markers = [objects[c] for c in sorted(objects)]
     session, options = session_store.load(take)
     frames = grid_frames(session.frame_numbers, options["start_frame"])
     return sample_object_paths(context.scene, markers, frames), [ob.name for ob in markers]
@@ -557,13 +393,32 @@ def _remove_armature(armature) -> None:
 
 def remove_skeletons(take) -> None:
     """Delete skeletons (and rope holds) a previous run imported for `take`."""
-    for ob in _take_objects(take, "rope_hold"):
-        bpy.data.objects.remove(ob)
+    hand_holds.remove_holds(take)
     for ob in _take_objects(take, "skeleton"):
         _remove_armature(ob)
-    for ob in _take_objects(take, "rope_trace"):
-        for con in [c for c in ob.constraints if c.name == "Hold"]:
-            ob.constraints.remove(con)
+
+
+def _place_armature(context, take, armature) -> None:
+    """Name the armature after the take's skeleton and move it into the collection "<take> Skeleton"."""
+    coll = next((c for c in bpy.data.collections if tags.role_of(c) == "skeleton" and tags.take_of(c) == take),
+                None)
+    if coll is None:
+        coll = bpy.data.collections.new(f"{take.name} Skeleton")
+        tags.tag(coll, "skeleton", take)
+        context.scene.collection.children.link(coll)
+    for old in list(armature.users_collection):
+        old.objects.unlink(armature)
+    coll.objects.link(armature)
+    armature.name = f"{take.name} Skeleton"
+    armature.data.name = f"{take.name} Skeleton"
+
+
+def _attach(context, take, armature, frames, fps, *, radius_m, rope_paths=None, min_fraction=0.6, report=None):
+    """Attach the take's held rope ends to `armature`'s hands (hand_holds.attach_rope_ends)."""
+    return attach_rope_ends(context, armature, rope_end_objects(take), frames, radius_m=radius_m,
+                            min_fraction=min_fraction, min_run=max(1, int(round(0.25 * fps))), rope_paths=rope_paths,
+                            neighbours=rope_end_neighbours(take), report=report, take=take,
+                            held_objects=rope_ends.end_objects(take) or None)
 
 
 def recombine_take(context, take, skeleton_path, *, start_frame: float | None = None, scale: float | None = None,
@@ -582,7 +437,8 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     rope_paths: (G, 2, 3) the rope ends on that grid (default: sampled).
     hand_radius_m: how near a hand a held end stays (None: from the rope, see
     :func:`find_rope_holds`).
-    Returns (SkeletonAlignment, [Attachment]).
+    The character empties are then named after the bones they ride
+    (name_markers.name_after_bones). Returns (SkeletonAlignment, [Attachment]).
     """
     from . import session_store
 
@@ -609,6 +465,7 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
         unit_note = f"BVH unit {unit} (guessed: then the skeleton is {ratio:.2f}x the markers' size)"
     armature, skeleton_fps = import_skeleton(context, skeleton_path, global_scale=scale, **axis_options)
     tags.tag(armature, "skeleton", take)
+    _place_armature(context, take, armature)
     offset = None if start_frame is None else float(start_frame) - float(session.frame_numbers[0])
     alignment = align_skeleton(context, armature, markers, marker_names, capture_fps=session.fps,
                                first_frame=first_frame, skeleton_fps=skeleton_fps, offset=offset, report=None)
@@ -618,15 +475,22 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     attachments = []
     ends = rope_end_objects(take)
     frames = grid_frames(session.frame_numbers, first_frame)
+    first, last = action_frame_range(armature)
+    solved = (frames >= first) & (frames <= last)  # past its keys a skeleton stands still: no evidence there
+    named = name_markers.name_after_bones(context, take, armature, np.asarray(markers)[solved], frames[solved])
+    if report is not None:
+        report({'INFO'}, f"{len(named)} of {np.asarray(markers).shape[1]} character markers named after the bone "
+                         f"they ride (within {name_markers.MAX_RESIDUAL_M * 100:g} cm)")
     if attach:
-        attachments = attach_rope_ends(context, armature, ends, frames, radius_m=hand_radius_m,
-                                       min_run=max(1, int(round(0.25 * session.fps))), rope_paths=rope_paths,
-                                       neighbours=rope_end_neighbours(take), report=report, take=take)
+        attachments = _attach(context, take, armature, frames, session.fps, radius_m=hand_radius_m,
+                              rope_paths=rope_paths, report=report)
     elif ends:
         # not attached now: remember the offer for the panel's "Attach Rope Ends to Hands"
         holds = find_rope_holds(context, armature, ends, frames, radius_m=hand_radius_m, rope_paths=rope_paths,
                                 neighbours=rope_end_neighbours(take))
         armature[PROP_HOLDS] = "; ".join(f"{end.name} -> {bone} ({hold.fraction:.0%})" for end, bone, hold in holds)
+    else:
+        armature[PROP_HOLDS] = ""
         if holds and report is not None:
             report({'INFO'}, f"rope ends near a hand for most of the take: {armature[PROP_HOLDS]} "
                              "(Attach Rope Ends to Hands makes them follow)")
@@ -647,18 +511,12 @@ def attach_take_rope_ends(context, take, *, hand_radius_m: float | None = None, 
     armature = skeleton_of(take)
     if armature is None:
         raise SkeletonError(f"the take '{take.name}' has no skeleton: import the solved skeleton first")
-    ends = rope_end_objects(take)
-    if not ends:
+    if not rope_end_objects(take):
         raise SkeletonError(f"the take '{take.name}' has no rope traces: track the rope first")
-    for ob in _take_objects(take, "rope_hold"):
-        bpy.data.objects.remove(ob)
-    for end in ends:
-        for con in [c for c in end.constraints if c.name == "Hold"]:
-            end.constraints.remove(con)
+    hand_holds.remove_holds(take)
     session, options = session_store.load(take)
     frames = grid_frames(session.frame_numbers, int(options["start_frame"]))
-    attached = attach_rope_ends(context, armature, ends, frames, radius_m=hand_radius_m,
-                                min_fraction=min_fraction, min_run=max(1, int(round(0.25 * session.fps))),
-                                neighbours=rope_end_neighbours(take), report=report, take=take)
+    attached = _attach(context, take, armature, frames, session.fps, radius_m=hand_radius_m,
+                       min_fraction=min_fraction, report=report)
     armature[PROP_HOLDS] = ""
     return attached

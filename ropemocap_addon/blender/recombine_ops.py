@@ -12,7 +12,8 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from . import recombine, tags
+from . import name_markers, recombine, tags
+from .panel import short_name
 
 
 def _take(context):
@@ -132,16 +133,20 @@ class ROPEMOCAP_PT_recombine(bpy.types.Panel):
         armature = recombine.skeleton_of(take) if take is not None else None
         if armature is not None:
             box = layout.box()
-            box.label(text=armature.name, icon='OUTLINER_OB_ARMATURE')
+            col = box.column(align=True)
+            col.label(text=short_name(take, armature.name), icon='OUTLINER_OB_ARMATURE')
             residual = armature.get(recombine.PROP_RESIDUAL)
             if residual is not None:
-                box.label(text=f"Offset {armature.get(recombine.PROP_OFFSET, 0.0):g} frames, "
+                col.label(text=f"Offset {armature.get(recombine.PROP_OFFSET, 0.0):g} frames, "
                                f"{armature.get(recombine.PROP_RATE, 0.0):g} fps")
-                box.label(text=f"Residual {residual * 1000:.1f} mm "
-                               f"(varies {armature.get(recombine.PROP_SPREAD, 0.0) * 1000:.1f} mm)")
+                col.label(text=f"Residual {residual * 1000:.1f} mm")
+                col.label(text=f"Varies by {armature.get(recombine.PROP_SPREAD, 0.0) * 1000:.1f} mm")
+            named = sum(1 for ob in name_markers.character_objects(take).values() if name_markers.PROP_BONE in ob)
+            if named:
+                col.label(text=f"{named} markers named after bones")
             offer = armature.get(recombine.PROP_HOLDS, "")
-            if offer:  # rope ends found near a hand at import, not attached yet: offer it
-                box.label(text=f"Held: {offer}", icon='HAND')
+            for hold in [h for h in offer.split("; ") if h]:  # near a hand at import, not attached yet
+                col.label(text=short_name(take, hold.split(" (")[0]), icon='HAND')  # "Rope 01 -> LeftHand"
             box.operator("ropemocap.attach_rope_ends", icon='CONSTRAINT')
         layout.separator()
         layout.operator("ropemocap.render_preview", icon='RENDER_STILL')

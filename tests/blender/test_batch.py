@@ -100,11 +100,13 @@ def test_build_one_take_end_to_end(tmp_path):
     roles = {}
     for ob in objects:
         roles.setdefault(ob.get("ropemocap_role"), []).append(ob)
-    # the rope curve, hooked to its traces
+    # the rope, hooked to its traces and its two ends, drawn by its Geometry Nodes tube
     (curve,) = roles["rope_curve"]
     traces = sorted(roles["rope_trace"], key=lambda ob: ob["ropemocap_trace"])
-    assert curve.type == 'CURVE' and len(traces) >= 2
-    assert sorted(m.object.name for m in curve.modifiers if m.type == 'HOOK') == sorted(ob.name for ob in traces)
+    ends = sorted(roles["rope_end"], key=lambda ob: ob["ropemocap_end"])
+    assert curve.type == 'MESH' and curve.modifiers["Rope"].type == 'NODES' and len(traces) >= 2
+    assert [m.object.name for m in curve.modifiers if m.type == 'HOOK'] == [ob.name for ob in [ends[0], *traces,
+                                                                                                ends[1]]]
     # the character set: the 5 body markers, animated
     assert len(roles["character_marker"]) == 5
     assert all(anim_keys.find_fcurve(ob, "location", 0) is not None for ob in roles["character_marker"])
@@ -125,9 +127,9 @@ def test_build_one_take_end_to_end(tmp_path):
         np.testing.assert_allclose(head, units.file_to_blender(joints[k, 1], "cm", "Y"), atol=1e-3)
         heads.append(head)
     assert np.linalg.norm(heads[0] - heads[1]) > 0.05  # animated
-    # the rope's top end follows the left hand
-    top = traces[0]
-    holds = [c for c in top.constraints if c.type == 'COPY_LOCATION']
+    # the rope's top end (past trace 0) follows the left hand
+    top = ends[0]
+    holds = [c for c in top.constraints if c.name == "Hold"]
     assert holds and holds[0].target.parent == arm and holds[0].target.parent_bone == "LeftHand"
     scene.frame_set(100)
     depsgraph = bpy.context.evaluated_depsgraph_get()

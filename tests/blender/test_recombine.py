@@ -137,42 +137,90 @@ def test_missing_or_wrong_file_is_a_clear_error(scene, tmp_path):
         recombine.import_skeleton(bpy.context, bad)
 
 
-def test_rope_end_attached_to_hand_follows_the_bone(scene, tmp_path):
-    markers, names, joints_cm = capture(360, 120.0, noise_cm=0.0)
+def held_in_bone(scene, arm, bone, frames, offset):
+    """(G, 3) world path of a point fixed at `offset` in the space a child of `bone` lives in (its tail)."""
+    from ropemocap_addon.blender.pose_sampling import sample_bone_world_matrices
+    from ropemocap_addon.core import rigid
+
+    index = list(arm.pose.bones.keys()).index(bone)
+    spaces = sample_bone_world_matrices(scene, arm, frames)[:, index]
+    spaces = spaces @ np.array([[1, 0, 0, 0], [0, 1, 0, arm.pose.bones[bone].bone.length], [0, 0, 1, 0],
+                                [0, 0, 0, 1.0]])
+    return rigid.to_world(spaces, offset)
+
+
+def test_rope_end_held_by_a_hand_follows_the_bone_at_one_offset(scene, tmp_path):
+    from ropemocap_addon.blender import anim_keys, hand_holds
+
+    markers, names, _joints = capture(360, 120.0, noise_cm=0.0)
     arm, fps = import_trimmed(tmp_path, 0, 120.0)
     recombine.align_skeleton(bpy.context, arm, markers, names, capture_fps=120.0, first_frame=1, skeleton_fps=fps)
     frames = np.arange(1, 361)
+    # end A rides the hand 3 cm off (the fist holding a handle), with 2 mm of capture noise, from frame 41;
+    # end B stays a metre away
+    grip = held_in_bone(scene, arm, "LeftHand", frames, [0.01, 0.02, 0.02])
+    path_a = grip + np.random.default_rng(0).normal(0.0, 0.002, grip.shape)
+    path_a[:40] += 0.5
     hand_path = recombine.sample_bone_heads(scene, arm, ["LeftHand"], frames)[:, 0]
-    # rope end 0: 3 cm from the hand for the whole take but the first 40 frames; end 1 far away
-    held = hand_path + np.array([0.0, 0.0, 0.03])
-    held[:40] += 0.5
-    from ropemocap_addon.blender import anim_keys
     ends = []
-    for name, path in (("Rope end A", held), ("Rope end B", hand_path + 1.0)):
+    for name, path in (("Rope end A", path_a), ("Rope end B", hand_path + 1.0)):
         ob = bpy.data.objects.new(name, None)
         scene.collection.objects.link(ob)
         anim_keys.key_vector(ob, "location", frames, path)
         ends.append(ob)
-    attached = recombine.attach_rope_ends(bpy.context, arm, ends, frames, radius_m=0.05)
+    # (the hand bone is 11 cm long: its tail, where the grip hangs, is further from its head than that)
+    attached = recombine.attach_rope_ends(bpy.context, arm, ends, frames, radius_m=0.2)
     assert [(a.rope_end, a.bone) for a in attached] == [("Rope end A", "LeftHand")]
     assert attached[0].fraction == pytest.approx(320 / 360)
-    assert attached[0].mean_distance_m == pytest.approx(0.03, abs=1e-4)
     end = ends[0]
+    (hold,) = [ob for ob in bpy.data.objects if ob.name == f"Rope end A {hand_holds.HOLD}"]
+    assert hold.parent == arm and hold.parent_bone == "LeftHand"
+    assert hold.animation_data is None  # one constant offset, not keyed per frame
     depsgraph = bpy.context.evaluated_depsgraph_get()
 
     def where(ob, frame):
         scene.frame_set(frame)
         return np.array(ob.evaluated_get(depsgraph).matrix_world.translation)
 
-    for frame in (41, 200, 333):  # held: on the hand bone, 3 cm off
-        np.testing.assert_allclose(where(end, frame), hand_path[frame - 1] + [0.0, 0.0, 0.03], atol=2e-3)
-    np.testing.assert_allclose(where(end, 10), held[9], atol=1e-6)  # not held yet: its tracked position
+    for frame in range(41, 361, 7):  # held: at the grip in the hand, every frame (the noise averaged out)
+        assert np.linalg.norm(where(end, frame) - grip[frame - 1]) < 1e-3
+    np.testing.assert_allclose(where(end, 10), path_a[9], atol=1e-6)  # not held yet: where it was tracked
     # move the skeleton: the held end goes with it; the end before the hold and the other end do not
     before_b = where(ends[1], 200)
     arm.location.x += 1.0
-    np.testing.assert_allclose(where(end, 200), hand_path[199] + [1.0, 0.0, 0.03], atol=2e-3)
-    np.testing.assert_allclose(where(end, 10), held[9], atol=1e-6)
+    assert np.linalg.norm(where(end, 200) - (grip[199] + [1.0, 0.0, 0.0])) < 1e-3
+    np.testing.assert_allclose(where(end, 10), path_a[9], atol=1e-6)
     np.testing.assert_allclose(where(ends[1], 200), before_b)
+
+
+def test_character_markers_named_after_the_bone_they_ride(scene, tmp_path):
+    from ropemocap_addon.blender import build_character, name_markers, tags
+
+    markers, names, _joints = capture(360, 120.0, noise_cm=0.0)
+    arm, fps = import_trimmed(tmp_path, 0, 120.0)
+    recombine.align_skeleton(bpy.context, arm, markers, names, capture_fps=120.0, first_frame=1, skeleton_fps=fps)
+    frames = np.arange(1, 361)
+    take = bpy.data.collections.new("T")
+    tags.tag(take, "take")
+    scene.collection.children.link(take)
+    paths = [held_in_bone(scene, arm, "Hips", frames, [0.1, 0.0, 0.05]),  # two markers on the hips
+             held_in_bone(scene, arm, "Hips", frames, [-0.1, 0.02, 0.05]),
+             held_in_bone(scene, arm, "RightFoot", frames, [0.0, 0.03, 0.02]),
+             recombine.sample_bone_heads(scene, arm, ["Hips"], frames)[:, 0] + np.c_[np.linspace(0, 1, 360),
+                                                                                     np.zeros((360, 2))]]
+    paths[2][100:150] = np.nan  # a gap
+    for c in range(len(paths)):
+        ob = bpy.data.objects.new(build_character.character_name("T", c), None)
+        tags.tag(ob, "character_marker", take)
+        ob["ropemocap_trajectory"] = c
+        scene.collection.objects.link(ob)
+    named = name_markers.name_after_bones(bpy.context, take, arm, np.stack(paths, axis=1), frames)
+    objects = name_markers.character_objects(take)
+    assert sorted(objects[c].name for c in (0, 1)) == ["Hips", "Hips.001"]
+    assert objects[2].name == "RightFoot" and objects[2][name_markers.PROP_BONE] == "RightFoot"
+    assert objects[3].name == "T Character 004"  # slides a metre over the hips: rides no bone
+    assert set(named) == {"Hips", "Hips.001", "RightFoot"} and max(named.values()) < 1e-3
+    assert objects[0][name_markers.PROP_RESIDUAL] < 1e-3
 
 
 def test_panel_path_import_skeleton_and_attach_operators(tmp_path):
@@ -215,14 +263,17 @@ def test_panel_path_import_skeleton_and_attach_operators(tmp_path):
     assert arm[recombine.PROP_OFFSET] == pytest.approx(15)
     assert arm[recombine.PROP_RESIDUAL] == pytest.approx(0.035, abs=1e-3)  # 3 cm hand, 4 cm foot marker
     assert "T Rope 01 -> LeftHand" in arm[recombine.PROP_HOLDS]  # offered, not attached yet
-    end = bpy.data.objects["T Rope 01"]
+    # the armature under its own name, in the take's collection for it
+    assert arm.name == "T Skeleton" and [c.name for c in arm.users_collection] == ["T Skeleton"]
+    end = bpy.data.objects["T Rope End A"]  # the rope's end past trace 01 follows the hand
     assert not end.constraints
     assert bpy.ops.ropemocap.attach_rope_ends() == {'FINISHED'}
     assert [c.name for c in end.constraints] == ["Hold"] and end.constraints[0].target.parent_bone == "LeftHand"
+    assert not bpy.data.objects["T Rope 01"].constraints  # the trace keeps its tracked keys
     # a second import replaces the skeleton and its hold instead of piling them up
     assert bpy.ops.ropemocap.import_skeleton(filepath=str(path), scale_mode="CUSTOM", scale=0.01) == {'FINISHED'}
     assert len([ob for ob in bpy.data.objects if ob.type == 'ARMATURE']) == 1
-    assert not end.constraints and not any(ob.name.endswith(" hold") for ob in bpy.data.objects)
+    assert not end.constraints and not any(ob.name.endswith(" Hold") for ob in bpy.data.objects)
 
 
 def test_fbx_at_half_rate(tmp_path):

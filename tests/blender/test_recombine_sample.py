@@ -9,9 +9,13 @@ known distance of the nearest skin marker from each end joint (core.synth.skelet
 worked out here from the marker offsets), and that distance must stay constant.
 
 Rope ends: exactly the ends the generator pinned to a hand (its truth's "holders") are
-attached to that hand bone: both jump rope ends (on 12 cm handles, the end marker 5 to 25 cm
-from the wrist), only the held end of the ribbon (its free end is never attached). An attached
-end stays where it was tracked and follows the armature when the armature moves.
+held by that hand bone: both jump rope ends (on 12 cm handles, the end marker 5 to 25 cm
+from the wrist), only the held end of the ribbon (its free end is never attached). A held
+end of the rope is, at every frame, within 1 cm of where the generator's hand holds it
+(the grip it pinned the rope to), and follows the armature when the armature moves.
+
+Names: the character trajectories are named after the bone they ride, and that bone is the
+joint the generator fixed the marker to (core.synth.skeleton.MARKERS).
 """
 
 from __future__ import annotations
@@ -114,25 +118,60 @@ def test_sample_skeleton_aligned_and_rope_ends_attached(tmp_path, scenario, bvh_
     # the armature is in metres: the left hand bone is a real hand's size, not a thousandth of it
     assert 0.03 < arm.data.bones["LeftHand"].length < 0.3
 
-    traces = sorted((ob for ob in bpy.data.objects if ob.get("ropemocap_role") == "rope_trace"),
-                    key=lambda ob: ob["ropemocap_trace"])
-    ends = {0: traces[0], 1: traces[-1]}
+    from ropemocap_addon.blender import recombine
+    from ropemocap_addon.core import units
+    from ropemocap_addon.core.synth import Truth
+    from ropemocap_addon.core.synth.scenarios import HANDLE_OFFSETS
+    from ropemocap_addon.core.synth.skeleton import GRIP_OFFSETS, MARKERS, attach
+
+    truth = Truth.load(SAMPLES / f"{scenario}.truth.npz")
+    rot, pos = truth.skeleton.world()
+    part = slice(capture_first, capture_first + N_FRAMES)  # capture index k = sample frame capture_first + k
+    ends = {e: bpy.data.objects[f"{scenario} Rope End {side}"] for e, side in ((0, "A"), (1, "B"))}
     attached = {e: end.constraints["Hold"].target.parent_bone for e, end in ends.items() if "Hold" in end.constraints}
     assert attached == held_ends(scenario)
+    offsets = HANDLE_OFFSETS if scenario == "jump_rope" else GRIP_OFFSETS
     scene = bpy.context.scene
-    end = ends[min(attached)]
-    frame = scene.frame_start + 300  # held (the hold starts at the first frame in both takes)
     depsgraph = bpy.context.evaluated_depsgraph_get()
 
-    def where():
+    def where(end, frame):
         scene.frame_set(frame)
         return np.array(end.evaluated_get(depsgraph).matrix_world.translation)
 
-    held_at = where()
-    end.constraints["Hold"].mute = True
-    tracked_at = where()
-    end.constraints["Hold"].mute = False
-    np.testing.assert_allclose(held_at, tracked_at, atol=1e-3)  # with this skeleton: where it was tracked
+    first, last = recombine.action_frame_range(arm)  # the frames the cut skeleton has (ribbon: not the last 25)
+    frames = np.arange(max(first, scene.frame_start), min(last, scene.frame_end) + 1)
+    for e, hand in attached.items():
+        grip = units.file_to_blender(attach(rot, pos, hand, offsets[hand])[part], "m", "Y")  # the truth's pin
+        off = np.array([np.linalg.norm(where(ends[e], f) - grip[f - scene.frame_start]) for f in frames])
+        assert off.max() < 0.01, (e, hand, off.max())  # every frame: within 1 cm of where the hand holds it
+    end = ends[min(attached)]
+    frame = scene.frame_start + 300
+    held_at = where(end, frame)
     arm.location.x += 0.5
-    np.testing.assert_allclose(where(), tracked_at + [0.5, 0.0, 0.0], atol=1e-3)  # and it follows the armature
+    np.testing.assert_allclose(where(end, frame), held_at + [0.5, 0.0, 0.0], atol=1e-3)  # it follows the armature
+    arm.location.x -= 0.5
+
+    # the character markers: named after the joint the generator fixed each to
+    true_joint = [joint for _, joint, _ in MARKERS]
+    body = units.file_to_blender(truth.character[part], truth.units, truth.up_axis)
+    markers = [ob for ob in bpy.data.objects if ob.get("ropemocap_role") == "character_marker"]
+    samples = range(0, N_FRAMES, 40)
+    seen = {ob.name: [] for ob in markers}  # the true marker nearest each trajectory, where it is shown
+    for k in samples:
+        scene.frame_set(scene.frame_start + k)
+        for ob in markers:
+            if not ob.hide_viewport:
+                seen[ob.name].append(int(np.nanargmin(np.linalg.norm(body[k] - ob.matrix_world.translation, axis=1))))
+    lasting = [ob for ob in markers if len(seen[ob.name]) >= 0.8 * len(samples)]  # not a fragment of a second
+    named = [ob for ob in markers if "ropemocap_bone" in ob]
+    assert len(lasting) >= 30 and all("ropemocap_bone" in ob for ob in lasting)
+    right = 0
+    for ob in named:
+        assert ob.name.split(".")[0] == ob["ropemocap_bone"]
+    for ob in lasting:
+        votes = seen[ob.name]
+        right += true_joint[max(set(votes), key=votes.count)] == ob["ropemocap_bone"]
+    # (in 4 s of the ribbon the legs never bend: a thigh marker rides the hips, and the idle hand
+    # beside it, as rigidly as its thigh; which wins is then the body's geometry: 34 of 39 right)
+    assert right >= 0.85 * len(lasting), f"{right} of {len(lasting)} named after their own joint"
     bpy.ops.wm.read_homefile(use_empty=True)
