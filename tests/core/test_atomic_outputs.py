@@ -147,6 +147,7 @@ def test_a_track_write_killed_at_50_random_moments_leaves_the_old_or_the_new_set
     write_track_outputs(a, session, out)  # the next run removes what the killed runs left
     assert hidden(out.parent) == [] and sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
     assert seen["A"] and seen["B"], seen  # the kills fell both before and after the swap
+    print(f"50 kills of a {seconds:.2f} s write: the folder held set A {seen['A']} times, set B {seen['B']} times")
 
 
 def test_track_refuses_a_folder_of_other_files_and_an_empty_out(long_take, tmp_path, capsys):
