@@ -144,13 +144,13 @@ def read_c3d(path, include_unlabeled: bool = True) -> Session:
                 batch.append((first + n_read, pts[cols, :3].astype(np.float32), cols.astype(np.int32)))
                 n_read += 1
                 if len(batch) == FRAMES_PER_BATCH:
-                    _add_batch(collector, batch)
-        except MemoryError:
+                    _add_batch(collector, batch, path, units, names)
+        except (MemoryError, ReadError):
             raise
         except Exception:
             raise ReadError(path, f"the file is damaged: its point data cannot be read near frame "
                                   f"{first + n_read}; re-export it") from None
-        _add_batch(collector, batch)
+        _add_batch(collector, batch, path, units, names)
     if n_read != n_expected:
         raise ReadError(path, f"the header says {n_expected} frames but the data holds {n_read}: the "
                               "file is truncated; re-export it")
@@ -161,8 +161,6 @@ def read_c3d(path, include_unlabeled: bool = True) -> Session:
     points, offsets, frame_numbers, ids = collector.build()
     if ids is None:
         ids = np.zeros(0, np.int32)
-    frame_of_point = np.repeat(np.arange(len(frame_numbers)), np.diff(offsets))
-    _check_c3d_values(path, points, units, frame_numbers, frame_of_point, ids, names)
     metadata = {"x_screen": screen[0] if screen else "", "y_screen": screen[1] if screen else ""}
     return build_session(path, points=points, offsets=offsets, frame_numbers=frame_numbers, fps=fps, units=units,
                          up_axis=up_axis, fragment_ids=ids, fragment_names=names, source=str(path), format=FORMAT,
@@ -210,24 +208,27 @@ def _check_layout(path, fps, first, last, frame_bytes, data_start, param_end) ->
                               "truncated or its header damaged; re-export it")
 
 
-def _add_batch(collector, batch: list) -> None:
-    """Move a batch of (frame number, points, columns) into `collector` and empty the batch."""
+def _add_batch(collector, batch: list, path, units: str, names: list[str]) -> None:
+    """Check a batch of (frame number, points, columns), move it into `collector`, empty the batch
+    (checked here, so that the check's temporaries are a batch's, not the take's)."""
     if not batch:
         return
     frames = np.fromiter((f for f, _, _ in batch), dtype=np.int64, count=len(batch))
     counts = np.fromiter((len(c) for _, _, c in batch), dtype=np.int64, count=len(batch))
-    collector.add(np.concatenate([p for _, p, _ in batch]), np.concatenate([c for _, _, c in batch]), counts,
-                  frames)
+    points = np.concatenate([p for _, p, _ in batch])
+    ids = np.concatenate([c for _, _, c in batch])
+    _check_c3d_values(path, points, units, np.repeat(frames, counts), ids, names)
+    collector.add(points, ids, counts, frames)
     batch.clear()
 
 
-def _check_c3d_values(path, points, units, frames, frame_of_point, ids, names):
+def _check_c3d_values(path, points, units, point_frames, ids, names):
     """ReadError naming the frame and point label of the first non-finite or absurd coordinate."""
     limit = ABSURD_METRES / UNIT_TO_METRES[units]
     bad = np.flatnonzero(~np.all(np.abs(points) <= limit, axis=1))
     if len(bad):
         k = int(bad[0])
-        raise ReadError(path, f"frame {int(frames[frame_of_point[k]])}, point {names[int(ids[k])]!r}: coordinates "
+        raise ReadError(path, f"frame {int(point_frames[k])}, point {names[int(ids[k])]!r}: coordinates "
                               f"{points[k].tolist()} {units} are not finite or farther than {ABSURD_METRES:g} m "
                               "from the origin: the file is corrupt or its unit is wrong")
 
