@@ -66,9 +66,11 @@ def _alive(pid: int, path: Path) -> bool:
     return True
 
 
-def clean_leftovers(target) -> list[Path]:
+def clean_leftovers(target, legacy_files=()) -> list[Path]:
     """Remove what killed runs left beside `target`; a lost ``.old`` folder is put back when `target`
-    is missing (the run died between its two renames). Returns the paths removed or restored."""
+    is missing (the run died between its two renames). A ``.NAME.XXXXXXXX`` folder (what `track`
+    left before this module, with no process id to tell) goes only when it holds nothing but
+    `legacy_files`. Returns the paths removed or restored."""
     target = Path(target)
     parent = target.parent if str(target.parent) else Path(".")
     pattern = _leftover_pattern(target)
@@ -82,7 +84,7 @@ def clean_leftovers(target) -> list[Path]:
         if not m:
             continue
         if m["legacy"] is not None:
-            if not entry.is_dir():
+            if not legacy_files or not entry.is_dir() or not {p.name for p in entry.iterdir()} <= set(legacy_files):
                 continue
         elif _alive(int(m["pid"] or m["pid2"]), entry):
             continue
@@ -112,11 +114,12 @@ def atomic_file(target):
 
 
 @contextmanager
-def atomic_folder(target):
+def atomic_folder(target, legacy_files=()):
     """Yield a fresh empty folder beside `target`; on success it becomes `target` in one step
-    (replacing a folder already there, whose content is deleted); on failure it is deleted."""
+    (replacing a folder already there, whose content is deleted); on failure it is deleted.
+    `legacy_files`: see :func:`clean_leftovers`."""
     target = Path(target)
-    clean_leftovers(target)
+    clean_leftovers(target, legacy_files)
     tmp = _hidden(target, "res")
     tmp.mkdir()
     try:

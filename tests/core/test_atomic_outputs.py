@@ -72,11 +72,15 @@ def test_leftovers_of_dead_runs_go_and_those_of_live_runs_stay(tmp_path):
     for p in (mine, dead[0], dead[2]):
         p.mkdir()
     dead[1].write_text("partial")
+    (dead[2] / "report.json").write_text("{}")
     other = tmp_path / ".resume.txt"
     other.write_text("not ours")
-    removed = atomic.clean_leftovers(target)
+    settings = tmp_path / ".res.settings"  # 8 letters like a mkdtemp name, but not ours: kept
+    settings.mkdir()
+    (settings / "user.cfg").write_text("keep")
+    removed = atomic.clean_leftovers(target, legacy_files=OUTPUT_FILES)
     assert sorted(removed) == sorted(dead)
-    assert mine.exists() and other.exists()
+    assert mine.exists() and other.exists() and (settings / "user.cfg").exists()
 
 
 # --- the track folder ---------------------------------------------------------------------------------

@@ -212,7 +212,7 @@ def write_track_outputs(result: TrackResult, session, out_dir) -> Path:
     out = check_out_dir(out_dir)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_folder(out) as tmp:
+        with atomic_folder(out, legacy_files=OUTPUT_FILES) as tmp:
             _write_all(result, session, tmp)
             report_path = tmp / REPORT_FILE
             report = json.loads(report_path.read_text())
