@@ -1,6 +1,8 @@
-"""The default method: one-to-one, tracklet-riding, forward and backward from the init frame.
+"""The default online method (``--online``): one-to-one, tracklet-riding, causal, forward from the init frame.
 
-How a pass works (forward; the backward pass is the same with time reversed):
+Every frame is decided from the past only (what a live preview needs). The offline default is
+:mod:`.fragment_labelling`; the rules below are the online method's, listed so that each can be replaced
+by a causal form of that one objective (docs/tracker.md). How the pass works:
 
 * Every trace *rides* a tracklet (a fragment the capture software, or our own
   frame linking, already followed). Whole stretches of frames are copied with
@@ -43,11 +45,6 @@ How a pass works (forward; the backward pass is the same with time reversed):
   nor, with the larger radius, a point within reach of both neighbours (riding,
   or claiming in the same frame) of a free trace that gets nothing
   (:meth:`DefaultPass._assign`).
-  Offline, two neighbouring traces that claim together and could have each
-  other's points take them in the order that keeps the rope's spacing along the
-  chain over the next ORDER_SECONDS of their tracklets (:meth:`_order_pairs`: a
-  folded rope brings two markers back a centimetre apart); the chain must be
-  known on both sides of the pair, or on one where the rope ends on the other.
 * Rope ends next to hand markers: when the end trace took a hand marker during
   an occlusion (or when the hand's and the end's fragments begin together), the
   true end comes back beside it; of the two, the one that keeps the rest spacing
@@ -58,24 +55,15 @@ How a pass works (forward; the backward pass is the same with time reversed):
   other markers and never candidates.
 * Which of two traces breaking the rest spacing lets go (:meth:`_suspect`): the
   one that does not keep the spacing to its other riding neighbour (a rope end
-  has none: it goes when the inner one is consistent); offline, when both keep
-  it, the one whose tracklet breaks it within ORDER_SECONDS; else the more
-  recent claim.
-* Offline, a claim found wrong is undone (:meth:`revert`): a tracklet is one
-  marker throughout, so its samples from the claim on become invented and the
-  trace predicts again from its last trusted sight. A tracklet taken at frame k
-  that began while the trace was invented fills the trace back to where it began
-  (:meth:`_backfill`). Offline, gate (c) below looks past a short fragment (a
-  ghost) the trace rode last, to its sight before it, for fragments that began
-  while the trace rode the short one.
+  has none: it goes when the inner one is consistent); else the more recent
+  claim.
 * Merged markers (two rope markers seen as one point): the point goes to one
   trace, the other is invented (never two traces on one point).
 * A trace that finds nothing is invented at its prediction, pulled back within
   reach of its riding neighbours. A trace missing 0.1 s or more between two
   riding neighbours is gated at its prediction moved within reach of both
   (carried far off, a long-lost trace would otherwise never find its marker
-  again beside them). Offline, :mod:`.gap_repair` replaces the invented samples
-  with a both-ends estimate afterwards.
+  again beside them).
 """
 
 from __future__ import annotations
@@ -109,10 +97,6 @@ STEAL_RATIO = 2.0
 #: a point claimed by a trace goes to an unserved trace whose prediction is nearer it and whose search
 #: radius is at most 1/this of the claimant's (:meth:`DefaultPass._taken_from_surer`)
 SURER_RADIUS_RATIO = 2.0
-#: two neighbouring traces claiming together swap their points when the swapped order's spacing errors
-#: along the chain, over ORDER_SECONDS of the tracklets, are lower by this much (mean relative error)
-ORDER_MARGIN = 0.25
-ORDER_SECONDS = 0.25
 #: a trace missing this long is predicted within reach of its riding neighbours for the gates too
 PULL_BACK_GATE_SECONDS = 0.1
 #: a prediction nearer a point than this many rest spacings tells its marker from the next one
@@ -146,7 +130,6 @@ class DefaultPass:
         self.by_last = np.argsort(tracklets.last, kind="stable")
         self.last_sorted = tracklets.last[self.by_last]
         self.swap_window = max(3, round(END_SWAP_SECONDS * res.fps))
-        self.order_window = max(3, round(ORDER_SECONDS * res.fps))
         self.pull_back_frames = max(1, round(PULL_BACK_GATE_SECONDS * res.fps))
         self.fresh_frames = max(3, round(FRESH_SECONDS * res.fps))
 
@@ -165,39 +148,9 @@ class DefaultPass:
         (its last trusted sight, should this claim turn out wrong)."""
         self.a.point_trace[self._suffix(t, k, step)] = j
         self.cur[j] = t
-        self.claim_k[j] = self.claim_from[j] = k
+        self.claim_k[j] = k
         self.end[j] = self.tl.last[t] if step > 0 else self.tl.first[t]
         self.claim_prev[j] = k if prev_obs is None else prev_obs
-        if prev_obs is not None:
-            self._backfill(j, t, k, step, prev_obs)
-
-    def _backfill(self, j: int, t: int, k: int, step: int, prev_obs: int):
-        """Offline: a tracklet taken at frame k that began while trace j was invented (after its
-        last sight prev_obs) was the same marker before k: its earlier, untaken points become j's
-        observations (the stretch next to k; a fragment that begins inside a gap is found only
-        once the prediction reaches it, and one that began beside a hand only after the end swap)."""
-        tl, a = self.tl, self.a
-        if self.res.online:
-            return
-        if step > 0:
-            lo = max(int(tl.first[t]), prev_obs + 1)
-            frames = np.arange(k - 1, lo - 1, -1)  # from k backwards in time
-        else:
-            hi = min(int(tl.last[t]), prev_obs - 1)
-            frames = np.arange(k + 1, hi + 1)
-        if len(frames) == 0:
-            return
-        pts = tl.order[tl.start[t] + frames - tl.first[t]]
-        taken = (a.point_trace[pts] >= 0) | (a.status[frames, j] == OBSERVED)
-        n = int(np.argmax(taken)) if taken.any() else len(frames)
-        if n == 0:
-            return
-        frames, pts = frames[:n], pts[:n]
-        a.pos[frames, j] = self.points[pts]
-        a.status[frames, j] = OBSERVED
-        a.pidx[frames, j] = pts
-        a.point_trace[pts] = j
-        self.claim_from[j] = frames[-1]  # a revert of this claim undoes these too
 
     def release(self, j: int, k: int, step: int):
         t = int(self.cur[j])
@@ -207,30 +160,6 @@ class DefaultPass:
         self.banned[j].add(t)
         self.cur[j] = -1
 
-    def revert(self, j: int, k: int, step: int):
-        """Offline: trace j's samples on its current tracklet from the claim frame to before frame k
-        become invented again (with those it filled back to before the claim), and its last sight is
-        the one before that claim.
-
-        A tracklet is one marker throughout (tracklets.py), so once it breaks the rope's structure
-        (a rest-spacing violation, or a rope end found to ride a hand) it was never this trace's
-        marker: keeping its earlier samples would put a hand on the rope, and predicting from them
-        would steer the search away from the true marker. Gap repair re-estimates those frames.
-        Not in online mode (causal output is never changed afterwards) nor for the init claims.
-        """
-        c = int(self.claim_k[j])
-        if self.res.online or c == self.k0 or (k - c) * step <= 0:
-            return
-        a = self.a
-        c = int(self.claim_from[j])  # with the samples the claim filled back (_backfill)
-        lo, hi = (c, k) if step > 0 else (k + 1, c + 1)  # frames [lo, hi) in increasing order
-        mine = a.pidx[lo:hi, j]
-        mine = mine[mine >= 0]
-        a.point_trace[mine[a.point_trace[mine] == j]] = -1
-        a.status[lo:hi, j] = INVENTED
-        a.pidx[lo:hi, j] = -1
-        self.last_obs[j] = self.claim_prev[j]
-
     def _suspect(self, j: int, i: int, step: int, riding=None, pts=None, k: int | None = None) -> int:
         """Of the riding traces j < i (next to each other among the riding ones) breaking the rest
         spacing at frame k, the one to let go.
@@ -238,15 +167,11 @@ class DefaultPass:
         First the rope's structure: with the riding traces' points `pts` (len(riding), 3) at the
         violation frame, a trace that keeps the spacing to its other riding neighbour (j's below, i's
         above) stays and the other goes (a rope end has no other neighbour: it goes when the inner one
-        is consistent; a hand marker beside a handle breaks only the end's spacing). When both keep it
-        there, offline, the next ORDER_SECONDS of the tracklets tell: a body marker taken beside the rope
-        soon moves out of reach of the rope marker next to it, while a rope marker stays in reach (the
-        one whose link breaks, and not the other's, goes). Otherwise the one whose claim is more recent
-        (in the pass direction) goes; ties -> i."""
+        is consistent; a hand marker beside a handle breaks only the end's spacing). Otherwise the one
+        whose claim is more recent (in the pass direction) goes; ties -> i."""
         if riding is not None and len(riding) > 2:
             cj, ci = int(np.searchsorted(riding, j)), int(np.searchsorted(riding, i))
             ok_j = ok_i = None
-            lim_j = lim_i = None
             if cj > 0:
                 lim_j = (self.arc[j] - self.arc[riding[cj - 1]]) * (1.0 + self.res.stretch) + self.tol
                 ok_j = bool(np.sum((pts[cj] - pts[cj - 1]) ** 2) <= lim_j * lim_j)
@@ -257,37 +182,8 @@ class DefaultPass:
                 return i
             if ok_i and not ok_j:
                 return j
-            if ok_j and ok_i and k is not None and not self.res.online:
-                frames = self._window_ahead(k, step)
-                breaks_j = self._link_breaks(j, int(riding[cj - 1]), lim_j, frames)
-                breaks_i = self._link_breaks(i, int(riding[ci + 1]), lim_i, frames)
-                if breaks_j and not breaks_i:
-                    return j
-                if breaks_i and not breaks_j:
-                    return i
         cj, ci = self.claim_k[j] * step, self.claim_k[i] * step
         return j if cj > ci else i
-
-    def _window_ahead(self, k: int, step: int) -> np.ndarray:
-        """The frames k, k + step, ... over ORDER_SECONDS in the pass direction, within the take."""
-        frames = k + step * np.arange(self.order_window)
-        return frames[(frames >= 0) & (frames < self.n_frames)]
-
-    def _link_breaks(self, j: int, n: int, limit: float, frames: np.ndarray) -> bool:
-        """Do the tracklets riding traces j and n ride now ever lie more than `limit` apart at `frames`
-        (where both exist)?"""
-        d = self._tracklet_path(int(self.cur[j]), frames) - self._tracklet_path(int(self.cur[n]), frames)
-        d2 = np.einsum("fc,fc->f", d, d)
-        return bool(np.any(d2[np.isfinite(d2)] > limit * limit))
-
-    def _tracklet_path(self, t: int, frames: np.ndarray) -> np.ndarray:
-        """(len(frames), 3) float64 tracklet t's positions at frames, NaN where it does not exist (or t < 0)."""
-        tl = self.tl
-        out = np.full((len(frames), 3), np.nan)
-        if t >= 0:
-            on = (frames >= tl.first[t]) & (frames <= tl.last[t])
-            out[on] = self.points[tl.order[tl.start[t] + frames[on] - tl.first[t]]]
-        return out
 
     def _pair_limits(self, riding: np.ndarray) -> np.ndarray:
         """(len(riding)-1,) largest allowed distance between consecutive riding traces: the rope
@@ -305,7 +201,6 @@ class DefaultPass:
         a = self.a
         self.cur = np.full(r, -1, dtype=np.int64)
         self.claim_k = np.zeros(r, dtype=np.int64)
-        self.claim_from = np.zeros(r, dtype=np.int64)  # the claim's first sample in pass order (backfill included)
         self.claim_prev = np.full(r, k0, dtype=np.int64)
         self.end = np.zeros(r, dtype=np.int64)
         self.banned = [set() for _ in range(r)]
@@ -403,8 +298,7 @@ class DefaultPass:
             _, j, t_new = swap
             kb = k + step * n_ok
             prev = int(self.claim_prev[j])
-            self.revert(j, kb, step)  # the ridden tracklet was the hand
-            self.release(j, kb, step)
+            self.release(j, kb, step)  # the ridden tracklet was the hand
             self.claim(j, t_new, kb, step, prev)
             return kb, False
         if viol_row >= 0:
@@ -412,7 +306,6 @@ class DefaultPass:
             for i in np.flatnonzero(bad[viol_row]).tolist():
                 s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts[viol_row], kb)
                 if self.cur[s] >= 0:
-                    self.revert(s, kb, step)
                     self.release(s, kb, step)
             return kb, False
         kb = k + step * (n - 1)
@@ -594,7 +487,6 @@ class DefaultPass:
                     for i in np.flatnonzero(bad).tolist():
                         s = self._suspect(int(riding[i]), int(riding[i + 1]), step, riding, pts, k)
                         if self.cur[s] >= 0:
-                            self.revert(s, k, step)
                             self.release(s, k, step)
                     keep = self.cur[riding] >= 0
                     riding, pidx, pts = riding[keep], pidx[keep], pts[keep]
@@ -617,8 +509,6 @@ class DefaultPass:
             got = np.full(len(free), -1, dtype=np.int64)
             if len(cidx):
                 got = self._assign(free, riding, cidx, np.where(ok, cost, np.inf), geom["pred"][0], geom)
-                if not self.res.online and np.count_nonzero(got >= 0) > 1:
-                    self._order_pairs(k, free, got, cidx, ok & np.isfinite(cost), geom)
             took = got >= 0
             if took.any():
                 fj = free[took]
@@ -749,73 +639,6 @@ class DefaultPass:
                         and np.sum((right - p[i]) ** 2) <= reach_r ** 2):
                     return r
         return -1
-
-    def _order_pairs(self, k, free, got, cidx, allowed, geom):
-        """Offline, at event frame k: two neighbouring free traces that claim together and could each
-        take the other's point take them in the order that keeps the rope's spacing along the chain, from
-        what comes before them (the previous trace's new point, or an adjacent riding marker) to what
-        comes after, over the next ORDER_SECONDS of the tracklets involved, when that order is clearly
-        the better (by ORDER_MARGIN, mean relative spacing error per frame). After a long gap both
-        predictions can be off by most of a spacing and near both points alike, and on a folded rope
-        the two markers can be a centimetre apart at the claim: the cheapest pair first then swaps
-        them about as often as not, and each rides the other's tracklet from there on. Once the fold
-        opens, the swapped order jumps two spacings twice. got (len(free),) is changed in place;
-        allowed (len(free), len(cidx)) bool: the pairs the gates passed."""
-        n = len(free)
-        claimed = got >= 0
-        # pairs of neighbouring traces that both claim and could each have the other's point
-        pairs = np.flatnonzero(claimed[:-1] & claimed[1:] & (free[1:] == free[:-1] + 1))
-        pairs = pairs[allowed[pairs, got[pairs + 1]] & allowed[pairs + 1, got[pairs]]]
-        if len(pairs) == 0:
-            return
-        rows = np.flatnonzero(claimed)
-        tl = self.tl
-        step = self.step
-        frames = self._window_ahead(k, step)
-        track = np.full(n, -1, dtype=np.int64)
-        track[rows] = tl.point_tracklet[cidx[got[rows]]]
-
-        def path(t):
-            return self._tracklet_path(int(t), frames)
-
-        def link_err(x, y, d):  # (len(frames),) relative spacing error, NaN where an end is unknown
-            return _spacing_error(np.linalg.norm(x - y, axis=1) / d - 1.0)
-
-        def mean_chain(links):
-            e = sum(links)
-            e = e[np.isfinite(e)]
-            return float(e.mean()) if len(e) else np.nan
-
-        for lo in pairs.tolist():
-            hi = lo + 1
-            if not (allowed[lo, got[hi]] and allowed[hi, got[lo]]):  # an earlier swap moved a point
-                continue
-            j_lo, j_hi = int(free[lo]), int(free[hi])
-            before = after = None
-            if lo > 0 and claimed[lo - 1] and free[lo - 1] == j_lo - 1:
-                before = path(track[lo - 1])
-            elif geom["adj_l"][lo]:
-                before = path(int(self.cur[j_lo - 1]))
-            if hi + 1 < n and claimed[hi + 1] and free[hi + 1] == j_hi + 1:
-                after = path(track[hi + 1])
-            elif geom["adj_r"][hi]:
-                after = path(int(self.cur[j_hi + 1]))
-            # one side's word is not enough (it may be wrong itself), unless the rope ends on the other
-            first, last = j_lo == 0, j_hi + 1 == len(self.arc)
-            if (before is None and not first) or (after is None and not last):
-                continue
-            a, b = path(track[lo]), path(track[hi])
-            d_pair = self.arc[j_hi] - self.arc[j_lo]
-            d_before = self.arc[j_lo] - self.arc[j_lo - 1] if j_lo > 0 else 1.0
-            d_after = self.arc[j_hi + 1] - self.arc[j_hi] if j_hi + 1 < len(self.arc) else 1.0
-            e_now, e_swapped = (  # the links through the pair in either order, on the sides there are
-                mean_chain([link_err(x, y, d_pair)]
-                           + ([link_err(before, x, d_before)] if before is not None else [])
-                           + ([link_err(y, after, d_after)] if after is not None else []))
-                for x, y in ((a, b), (b, a)))
-            if np.isfinite(e_now) and np.isfinite(e_swapped) and e_swapped + ORDER_MARGIN < e_now:
-                got[lo], got[hi] = got[hi], got[lo]
-                track[[lo, hi]] = track[[hi, lo]]
 
     def _next_to_anchor(self, free, riding, rows, got, p, d_own, geom) -> int:
         """The row of a claim (rows (n,) of free traces that got points p (n, 3), squared distances
@@ -1019,17 +842,6 @@ class DefaultPass:
             return (tl.first[ct][None, :] <= frames[:, None]) & (frames[:, None] <= tl.last[ct][None, :])
 
         other = seen_at(lk)
-        if not self.res.online:
-            last_t = tl.point_tracklet[np.maximum(self.a.pidx[lk, free], 0)]
-            short = (self.a.pidx[lk, free] >= 0) & (tl.length[last_t] < self.swap_window) \
-                & (self.claim_prev[free] != self.k0)
-            if short.any():
-                if self.step > 0:
-                    after = tl.first[ct][None, :] > tl.first[last_t][:, None]
-                else:
-                    after = tl.last[ct][None, :] < tl.last[last_t][:, None]
-                exempt = short[:, None] & after
-                other = np.where(exempt, seen_at(self.claim_prev[free]), other)
         ok &= ~other
         for i, j in enumerate(free.tolist()):
             if self.banned[j]:
@@ -1097,12 +909,8 @@ def _spacing_error(rel):
 
 
 def track_default(session, tracklets, init, res, arrays: RopeArrays, k0: int, progress=None):
-    """Forward (and, offline, backward) passes of the default method, filling `arrays`."""
-    pas = DefaultPass(session, tracklets, init, res, arrays, progress,
-                      (0.0, 0.7) if res.online else (0.0, 0.55))
+    """The default online method: one causal pass forward from the init frame, filling `arrays` (the
+    frames before the init frame hold its positions, invented)."""
+    pas = DefaultPass(session, tracklets, init, res, arrays, progress, (0.0, 0.7))
     pas.run(k0, +1, session.n_frames)
-    if res.online:
-        arrays.hold_outside(k0, session.n_frames - 1)
-        return
-    pas.progress_span = (0.55, 0.7)
-    pas.run(k0, -1, -1)
+    arrays.hold_outside(k0, session.n_frames - 1)

@@ -110,6 +110,46 @@ def initialise(session, init_points: np.ndarray, k0: int, res, tracklets=None) -
             notes.append("init: rope order taken at a later frame where the rope is more stretched out")
     order = orient_high_end_first(order, average, session.up_index, END_TIE_M / session.metres_per_unit)
     idx, pos, init_points, average = idx[:, order], pos[:, order], init_points[order], average[order]
+    rest = _rest_from_window(idx, pos, average, notes, session.metres_per_unit)
+    return InitResult(init_points, idx, pos, average, rest, notes)
+
+
+def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklets) -> InitResult:
+    """The default method's init: every selected point is a trace, whatever happens around the init frame.
+
+    The user picked these points at frame k0, so each is a rope marker there: a marker hidden in the
+    frames after it, or one already moving fast, has a gap or a motion, not a doubt about being rope.
+    The window is the stretch of each point's own fragment within `res.init_window` frames of k0
+    (temporary where the fragment has ended). Order along the rope: the chain order of the points at
+    k0, unless the fragments reach a frame within EXTENDED_SECONDS where the rope is clearly more
+    stretched out (5 % longer shortest path: a heap at k0 has no order to read). Trace 0 and the rest
+    spacing as in :func:`initialise`, the spacing from the chords the fragments show in the window.
+    """
+    init_points = np.asarray(init_points, dtype=np.int64)
+    pts0 = session.points[init_points].astype(np.float64)
+    window = max(1, min(int(res.init_window), session.n_frames - k0))
+    t = tracklets.point_tracklet[init_points].astype(np.int64)
+    frames = k0 + np.arange(window)
+    alive = frames[:, None] <= tracklets.last[t][None, :]  # (W, R): the fragment still runs
+    idx = np.where(alive, tracklets.order[tracklets.start[t][None, :] + np.minimum(
+        frames[:, None], tracklets.last[t][None, :]) - tracklets.first[t][None, :]], -1).astype(np.int64)
+    pos = np.where(alive[:, :, None], session.points[np.maximum(idx, 0)].astype(np.float64), pts0[None])
+    notes = []
+    order = chain_order(pts0)
+    later = _extended_positions(session, tracklets, init_points, k0, res, pts0, order)
+    if later is not None:
+        order = chain_order(later)
+        notes.append("init: rope order taken at a later frame where the rope is more stretched out")
+    order = orient_high_end_first(order, pts0, session.up_index, END_TIE_M / session.metres_per_unit)
+    idx, pos, init_points, pts0 = idx[:, order], pos[:, order], init_points[order], pts0[order]
+    rest = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit)
+    return InitResult(init_points, idx, pos, pos.mean(axis=0), rest, notes)
+
+
+def _rest_from_window(idx, pos, average, notes, metres_per_unit):
+    """(R-1,) rest spacing from the window's chords: the mean chord where both markers are seen (else
+    the chord of `average`), and a chord shorter than the median by BENT_FRACTION taken as bent (the
+    median instead: a chord is never longer than the rope between two markers)."""
     both = (idx[:, :-1] >= 0) & (idx[:, 1:] >= 0)
     seg = np.sqrt(((pos[:, 1:] - pos[:, :-1]) ** 2).sum(axis=2))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -119,9 +159,9 @@ def initialise(session, init_points: np.ndarray, k0: int, res, tracklets=None) -
     bent = rest < (1.0 - BENT_FRACTION) * median
     if bent.any():
         notes.append(f"init: {int(bent.sum())} segment(s) shorter than the median spacing taken as bent "
-                     f"(rest spacing {median * session.metres_per_unit:.3f} m)")
+                     f"(rest spacing {median * metres_per_unit:.3f} m)")
         rest = np.where(bent, median, rest)
-    return InitResult(init_points, idx, pos, average, rest, notes)
+    return rest
 
 
 #: a segment more than this fraction shorter than the median init chord is bent (slack rope)
@@ -154,50 +194,3 @@ def _extended_positions(session, tracklets, init_points, k0, res, average, order
         if length > best_len:
             best_len, best = length, pts[i]
     return best
-
-
-#: offline: the default method is run this long from the init frame to check the rope order
-PROBE_SECONDS = 3.0
-
-
-def reorder_by_probe(session, tracklets, init: InitResult, res, k0: int, arrays) -> InitResult:
-    """Offline check of the rope order on the rope's own motion (default method only).
-
-    A rope lying in a heap at the init frame has no recoverable order there. Track
-    PROBE_SECONDS forward with the provisional order, take the frame where every trace is
-    observed and the shortest path through them is longest (the rope most stretched out), and
-    if the chain order there differs, start again with that order. The rest spacing becomes the
-    larger of the init estimate and the chord seen there (a chord never exceeds the rope
-    between two markers). The probe runs in `arrays` (a RopeArrays) and leaves them as new.
-    """
-    from .default import DefaultPass
-
-    stop = min(session.n_frames, k0 + int(PROBE_SECONDS * res.fps))
-    if stop - k0 < 3:
-        return init
-    r = len(init.init_points)
-    DefaultPass(session, tracklets, init, res, arrays).run(k0, +1, stop)
-    seen = np.all(arrays.status[k0:stop] == 0, axis=1)
-    frames = k0 + np.flatnonzero(seen)
-    pts = arrays.pos[frames].astype(np.float64)
-    arrays.reset(k0, stop)
-    if len(frames) == 0:
-        return init
-    spread = ((pts - pts.mean(axis=1, keepdims=True)) ** 2).sum(axis=(1, 2))
-    ident = np.arange(r)
-    best_len, best_order, best_pts = _path_length(pts[0], ident), None, None
-    for i in np.argsort(spread)[::-1][:8].tolist():
-        o = chain_order(pts[i])
-        length = _path_length(pts[i], o)
-        if length > 1.05 * best_len:
-            best_len, best_order, best_pts = length, o, pts[i]
-    if best_order is None or np.array_equal(best_order, ident) or np.array_equal(best_order, ident[::-1]):
-        return init
-    order = orient_high_end_first(best_order, init.average, session.up_index, END_TIE_M / session.metres_per_unit)
-    chords = np.sqrt(((best_pts[order[1:]] - best_pts[order[:-1]]) ** 2).sum(axis=1))
-    old_rest = np.sqrt(((init.average[order[1:]] - init.average[order[:-1]]) ** 2).sum(axis=1))
-    rest = np.maximum(chords, old_rest)
-    notes = list(init.notes) + ["init: rope order corrected from a frame where the rope is stretched out "
-                                "(it lay in a heap at the init frame)"]
-    return InitResult(init.init_points[order], init.window_points[:, order], init.window_positions[:, order],
-                      init.average[order], rest, notes)

@@ -9,16 +9,14 @@ import numpy as np
 
 from .api import OBSERVED, RopeSelection, TrackParams, TrackResult
 from .character import link_character, rope_claims_on_character
-from .default import track_default
 from .errors import Cancelled
 from .gap_repair import repair_gaps
 from .hand_fill import HAND_REACH_M, CharacterPoints
-from .init_phase import initialise, reorder_by_probe
+from .methods import method_for
 from .params import resolve
 from .rope_dynamics import RopeDynamics
 from .selection import init_frame_index, select_points
 from .state import RopeArrays
-from .thesis import track_thesis
 from .tracklets import build as build_tracklets
 
 
@@ -47,19 +45,15 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     tracklets = build_tracklets(session, res.units(res.jump_m))
     timings["tracklets"] = time.perf_counter() - t
     t = time.perf_counter()
-    init = initialise(session, sel, k0, res, tracklets)
+    method = method_for(res)
+    init = method.initialise(session, sel, k0, res, tracklets)
     arrays = RopeArrays(session.n_frames, len(init.init_points), session.n_points)
-    if res.method == "default" and not res.online:
-        init = reorder_by_probe(session, tracklets, init, res, k0, arrays)
     notes += init.notes
     timings["init"] = time.perf_counter() - t
     t = time.perf_counter()
-    if res.method == "thesis":
-        track_thesis(session, init, res, arrays, k0, progress)
-    else:
-        track_default(session, tracklets, init, res, arrays, k0, progress)
+    method.track(session, tracklets, init, res, arrays, k0, progress)
     timings["rope"] = time.perf_counter() - t
-    if res.method == "default" and not res.online:
+    if method.offline:
         # offline, a claim's whole history is known: a body marker the rope rode through an occlusion
         t = time.perf_counter()
         on_character = rope_claims_on_character(session.points, session.offsets, tracklets, arrays.point_trace,
@@ -72,7 +66,7 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         timings["character_claims"] = time.perf_counter() - t
     report(0.7)
     rest = init.rest_spacing.astype(np.float64)
-    if res.method == "default":
+    if method.refine_rest:
         rest = refine_rest_spacing(arrays, rest)
     report(0.75)
     # the character before gap repair: a rope end's gaps are filled from the hand that holds it
@@ -82,7 +76,7 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     timings["character"] = time.perf_counter() - t
     del tracklets
     report(0.8)
-    if not res.online and res.method == "default":
+    if method.offline:
         t = time.perf_counter()
         dynamics = RopeDynamics.for_capture(session.fps, session.metres_per_unit, session.up_index,
                                             lowest_rope_height(arrays, session.up_index))
@@ -95,6 +89,7 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     used["init_frame"] = int(init_frame)
     used["selected_markers"] = int(len(sel))
     used["traces"] = int(len(init.init_points))
+    used["method_used"] = method.name
     return TrackResult(
         frame_numbers=session.frame_numbers.copy(),
         rope=arrays.pos,

@@ -36,6 +36,13 @@ class RopeArrays:
         self.pidx[k, traces] = point_indices
         self.point_trace[point_indices] = traces
 
+    def observe_frames(self, frames, trace: int, point_indices, points):
+        """Trace `trace` took point_indices (M,) with coordinates points (M, 3) at frame indices frames (M,)."""
+        self.pos[frames, trace] = points
+        self.status[frames, trace] = OBSERVED
+        self.pidx[frames, trace] = point_indices
+        self.point_trace[point_indices] = trace
+
     def invent(self, k, traces, points):
         self.pos[k, traces] = points
         self.status[k, traces] = INVENTED

@@ -1,0 +1,438 @@
+"""The default offline association: whole fragments labelled, the surest first, so that the rope stays a rope.
+
+The capture's fragments (tracklets, :mod:`.tracklets`) are the unit of decision: a fragment is one
+marker for its whole life, so it goes to one rope trace, or to none, as a whole.
+
+The labelling grows from the user's selection (each selected point's fragment is its trace's) by
+taking, again and again, the cheapest admissible (fragment, trace) pairing next to what is labelled,
+in time or along the rope (:class:`FragmentLabeller`). For trace j and fragment t:
+
+* **the rope's prediction** of j at each of t's frames (:meth:`FragmentLabeller.predict`): each thing
+  labelled that bears on j gives a position and the farthest the marker can be from it, fused by
+  precision -- the labelled traces on both sides (the marker lies in the ellipsoid the rope between
+  them allows), two labelled traces in a row on one side (the thesis's N_j continued along the rope),
+  and j's own samples before and after t (its last velocity blended with its neighbours' displacement,
+  thesis eq. 3.6, within the marker noise + ½·a_max·gap² its own motion allows);
+* **admissible** when j holds nothing else in t's frames, t keeps within the rope's reach of every
+  labelled trace (a chord is never longer than the rope between two markers), the prediction tells
+  j's marker from its neighbours' somewhere in t's life (its scale under DECISIVE of the spacing), and
+  t is there (within GATE scales on average over those frames);
+* **cost**: that mean distance in scales, plus SHORT_COST over the number of frames that decided.
+
+Cheapest first means a fragment that the rope pins down is placed before one it barely constrains,
+and a body marker or a ghost beside the rope has to fit between the rope's own fragments placed around
+it. A pairing whose cost rose since it was queued (something was labelled next to it) is queued again
+at its new cost. A fragment that is cheaper than the one labelled fragment in its way takes its place
+(that one is let go and may go elsewhere; never a selected fragment, never the same pairing twice).
+See docs/tracker.md.
+"""
+
+from __future__ import annotations
+
+import bisect
+import heapq
+
+import numpy as np
+
+from .params import ROPE_ACCEL_MAX, ROPE_SPEED_MAX
+from .state import RopeArrays
+
+#: share of a fragment's frames that may break the rope's reach (merges, noise); none below 1 / this
+VIOLATION_SHARE = 0.02
+#: how far the rope bends: the farthest a marker is from the straight continuation of the two labelled
+#: markers beside it, per unit of arc out to it (0.5: about 30°)
+BEND = 0.5
+#: the rope's prediction of a trace tells its marker from its neighbours' where its scale (a bound, about
+#: twice the typical miss) is below this share of the spacing to them
+DECISIVE = 1.0
+#: a fragment farther than this many scales from the prediction (mean over its decisive frames) is not
+#: the trace's marker
+GATE = 1.5
+#: cost of thin evidence: SHORT_COST / the pairing's decisive frames
+SHORT_COST = 1.0
+#: a longer fragment is judged on this many of its frames, spread over its life (first and last included)
+EVIDENCE_FRAMES = 48
+#: a fragment takes a labelled one's place when its cost is lower by this much
+DISPLACE_MARGIN = 0.1
+#: at most this many labelled fragments are let go for one that is cheaper than each of them
+MAX_DISPLACED = 3
+#: fragments this far (in seconds) before or after a labelled one are proposed as its continuation, and a
+#: trace's own samples this far away still bear on where it is
+PROPOSE_SECONDS = 0.5
+
+
+class FragmentLabeller:
+    """Grows the rope's labelling of fragments from the selection. F frames, R traces, T fragments.
+
+    occ (F, R) int32: the fragment each trace holds at each frame (-1 none); pos (F, R, 3) float64 its
+    point (NaN where none); label (T,) int32: each fragment's trace (-1 none). Lengths in file units.
+    """
+
+    def __init__(self, points, offsets, tracklets, init_points, rest_spacing, res):
+        self.points = points
+        self.offsets = offsets
+        self.tl = tracklets
+        self.n_frames = len(offsets) - 1
+        self.rest = np.asarray(rest_spacing, dtype=np.float64)
+        self.arc = np.concatenate(([0.0], np.cumsum(self.rest)))  # (R,) arc length of each trace
+        self.n_traces = len(init_points)
+        # (R,) each trace's spacing to its nearer neighbour: what its prediction must resolve
+        self.spacing = np.minimum(np.concatenate(([np.inf], self.rest)), np.concatenate((self.rest, [np.inf])))
+        self.init_points = np.asarray(init_points, dtype=np.int64)
+        self.occ = np.full((self.n_frames, self.n_traces), -1, dtype=np.int32)
+        self.pos = np.full((self.n_frames, self.n_traces, 3), np.nan)
+        self.label = np.full(tracklets.n_tracklets, -1, dtype=np.int32)
+        self.seed = np.zeros(tracklets.n_tracklets, dtype=bool)  # the selection's fragments: never let go
+        self.displaced: set = set()  # (fragment, trace) pairings let go for a cheaper one: never again
+        self.stretch = res.stretch
+        self.tol = res.units(res.spacing_tol_m)
+        self.noise = res.units(res.spacing_tol_m)  # the floor of every bound: a marker's width, merges
+        self.gamma_max = max(self.noise, res.units(res.gamma_max_m))
+        self.accel = res.units(ROPE_ACCEL_MAX) / (res.fps * res.fps)  # file units per frame²
+        self.speed = res.units(ROPE_SPEED_MAX) / res.fps  # file units per frame
+        self.propose_frames = max(1, round(PROPOSE_SECONDS * res.fps))
+        # per trace, its labelled fragments' first and last frames, sorted by first
+        self.firsts = [[] for _ in range(self.n_traces)]
+        self.lasts = [[] for _ in range(self.n_traces)]
+        self.heap: list = []
+        self.counter = 0
+
+    # --- fragments held -------------------------------------------------------------------
+
+    def path(self, t: int) -> np.ndarray:
+        """(length, 3) float64 the points of fragment t, frame by frame."""
+        tl = self.tl
+        s = int(tl.start[t])
+        return self.points[tl.order[s:s + int(tl.length[t])]].astype(np.float64)
+
+    def take(self, t: int, j: int):
+        """Trace j holds fragment t for its whole life."""
+        f0, f1 = int(self.tl.first[t]), int(self.tl.last[t])
+        self.occ[f0:f1 + 1, j] = t
+        self.pos[f0:f1 + 1, j] = self.path(t)
+        self.label[t] = j
+        i = bisect.bisect(self.firsts[j], f0)
+        self.firsts[j].insert(i, f0)
+        self.lasts[j].insert(i, f1)
+
+    def release(self, t: int):
+        """Fragment t is no longer its trace's."""
+        j = int(self.label[t])
+        f0, f1 = int(self.tl.first[t]), int(self.tl.last[t])
+        self.occ[f0:f1 + 1, j] = -1
+        self.pos[f0:f1 + 1, j] = np.nan
+        self.label[t] = -1
+        i = self.firsts[j].index(f0)
+        del self.firsts[j][i], self.lasts[j][i]
+
+    # --- the rope's prediction of a trace -----------------------------------------------------
+
+    def _sides(self, j: int, frames: np.ndarray):
+        """Per frame of `frames` (n,), the two nearest labelled traces below j and the two above:
+        (l1, l2, r1, r2), each (n,) int64, -1 where there is none."""
+        held = self.occ[frames] >= 0  # (n, R)
+        ar = np.arange(self.n_traces)
+        below = np.where(held & (ar < j)[None, :], ar[None, :], -1)
+        l1 = below.max(axis=1)
+        l2 = np.where(ar[None, :] < l1[:, None], below, -1).max(axis=1)
+        above = np.where(held & (ar > j)[None, :], ar[None, :], self.n_traces)
+        r1 = above.min(axis=1)
+        r2 = np.where(ar[None, :] > r1[:, None], above, self.n_traces).min(axis=1)
+        r1 = np.where(r1 < self.n_traces, r1, -1)
+        r2 = np.where(r2 < self.n_traces, r2, -1)
+        return l1, l2, r1, r2
+
+    def _own_motion(self, j: int, k_end: int, side: int):
+        """Where trace j's own nearest labelled sample on `side` (-1 before, +1 after) of frame k_end
+        puts it at k_end: (prediction (3,), bound) or None when there is none within PROPOSE_SECONDS.
+
+        From the last sample and its velocity a marker strays at most marker noise + ½·a_max·gap²
+        (with no velocity known, noise + v_max·gap). The prediction is the thesis's blend (eq. 3.6):
+        α·(own velocity) + (1 − α)·(its adjacent neighbours' displacement), α = 1/gap."""
+        if side < 0:
+            i = bisect.bisect_left(self.firsts[j], k_end) - 1
+            if i < 0:
+                return None
+            kb = self.lasts[j][i]
+        else:
+            i = bisect.bisect_right(self.firsts[j], k_end)
+            if i >= len(self.firsts[j]):
+                return None
+            kb = self.firsts[j][i]
+        gap = abs(k_end - kb)
+        if gap > self.propose_frames:
+            return None
+        base = self.pos[kb, j]
+        k_prev = kb + side  # the sample before kb, seen from kb looking away from the fragment
+        if 0 <= k_prev < self.n_frames and self.occ[k_prev, j] >= 0:
+            own = base + (base - self.pos[k_prev, j]) * gap
+            bound = self.noise + 0.5 * self.accel * gap * gap
+        else:
+            own = base
+            bound = self.noise + self.speed * gap
+        disp = [self.pos[k_end, n] - self.pos[kb, n] for n in (j - 1, j + 1)
+                if 0 <= n < self.n_traces and self.occ[kb, n] >= 0 and self.occ[k_end, n] >= 0]
+        alpha = 1.0 / max(gap, 1)
+        struct = base + np.mean(disp, axis=0) if disp else own
+        return alpha * own + (1.0 - alpha) * struct, bound
+
+    def _own_sample(self, j: int, k: int, side: int):
+        """Frame of trace j's nearest labelled sample before (side -1) or after (+1) frame k, or None."""
+        if side < 0:
+            i = bisect.bisect_left(self.firsts[j], k) - 1
+            return self.lasts[j][i] if i >= 0 else None
+        i = bisect.bisect_right(self.firsts[j], k)
+        return self.firsts[j][i] if i < len(self.firsts[j]) else None
+
+    def _between_own(self, j: int, frames: np.ndarray):
+        """Offline, with trace j labelled on both sides of frames f0..f1 (within PROPOSE_SECONDS each):
+        (mean (n, 3), bound (n,)), the straight line between the two samples, which a path with
+        acceleration at most a_max leaves by at most ½·a_max·(k − kb)·(ka − k); else None."""
+        f0, f1 = int(frames[0]), int(frames[-1])
+        kb, ka = self._own_sample(j, f0, -1), self._own_sample(j, f1, 1)
+        if kb is None or ka is None or f0 - kb > self.propose_frames or ka - f1 > self.propose_frames:
+            return None
+        k = frames
+        w = ((k - kb) / (ka - kb))[:, None]
+        mean = (1.0 - w) * self.pos[kb, j] + w * self.pos[ka, j]
+        return mean, self.noise + 0.5 * self.accel * (k - kb) * (ka - k)
+
+    def predict(self, j: int, frames: np.ndarray, ends: bool = True):
+        """Where the rope puts trace j at `frames` (n,) increasing, from what is labelled: (mean (n, 3),
+        scale (n,)), scale = inf where nothing bears on it.
+
+        Each source gives a position and the farthest the marker can be from it, fused by precision
+        (1 / scale²):
+        * labelled traces l < j < r: the point at j's share f of the arc on the chord x_l → x_r; the
+          marker lies in the ellipsoid the rope between them allows, within about sqrt(f(1 − f))·slack
+          of that point (slack = sqrt(arc² − chord²): a taut span pins it, a slack one does not);
+        * two labelled traces in a row on one side (the thesis's N_j, eq. 3.4-3.5): the nearer moved by
+          the arc to j along the line from the farther; off by at most BEND per unit of that arc;
+        * with `ends`, at the first and last of `frames`, j's own samples before and after (:meth:`_own_motion`), and
+          over all frames the line between them where there are both (:meth:`_between_own`).
+        """
+        n = len(frames)
+        rows = frames
+        l1, l2, r1, r2 = self._sides(j, frames)
+        arc, pos = self.arc, self.pos
+        prec = np.zeros(n)
+        acc = np.zeros((n, 3))
+
+        def add(mask, mean, scale):
+            w = np.where(mask, 1.0 / np.maximum(scale, 1e-9) ** 2, 0.0)
+            acc[:] += np.where(mask[:, None], mean, 0.0) * w[:, None]
+            prec[:] += w
+
+        xl1, xl2 = pos[rows, np.maximum(l1, 0)], pos[rows, np.maximum(l2, 0)]
+        xr1, xr2 = pos[rows, np.maximum(r1, 0)], pos[rows, np.maximum(r2, 0)]
+        both = (l1 >= 0) & (r1 >= 0)
+        if both.any():
+            a_l, a_r = arc[np.maximum(l1, 0)], arc[np.maximum(r1, 0)]
+            span = a_r - a_l
+            f = np.where(both, (arc[j] - a_l) / np.where(span > 0, span, 1.0), 0.5)
+            chord_v = xr1 - xl1
+            chord = np.sqrt(np.sum(chord_v ** 2, axis=1))
+            slack = np.sqrt(np.maximum(span ** 2 - chord ** 2, 0.0))
+            add(both, xl1 + f[:, None] * chord_v, self.noise + slack * np.sqrt(np.clip(f * (1.0 - f), 0, None)))
+        for s1, s2, x1, x2 in ((l1, l2, xl1, xl2), (r1, r2, xr1, xr2)):
+            d = x1 - x2
+            nd = np.sqrt(np.sum(d * d, axis=1))
+            one = (s1 >= 0) & (s2 >= 0) & (nd > 0)
+            if not one.any():
+                continue
+            out = np.abs(arc[j] - arc[np.maximum(s1, 0)])
+            mean = x1 + d * (out / np.where(nd > 0, nd, 1.0))[:, None]
+            add(one, mean, self.noise + BEND * out)
+        if ends:
+            between = self._between_own(j, frames)
+            if between is not None:
+                add(np.ones(n, dtype=bool), *between)
+            for side, k in ((-1, 0), (1, n - 1)):
+                own = self._own_motion(j, int(frames[k]), side)
+                if own is not None:
+                    m = np.zeros(n, dtype=bool)
+                    m[k] = True
+                    add(m, np.broadcast_to(own[0], (n, 3)), np.full(n, own[1]))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = acc / prec[:, None]
+            scale = np.where(prec > 0, 1.0 / np.sqrt(prec), np.inf)
+        return mean, scale
+
+    # --- the cost of a pairing ------------------------------------------------------------
+
+    def cost(self, t: int, j: int) -> float | None:
+        """The cost of trace j taking fragment t, or None when the pairing is not admissible."""
+        return self.evaluate(t, j)[0]
+
+    def evaluate(self, t: int, j: int):
+        """(cost or None, obstacles): trace j taking fragment t as things stand; when it is not admissible
+        only because of labelled fragments in its way (holding trace j in t's frames, or out of the rope's
+        reach of t), the set of those (else an empty set)."""
+        tl = self.tl
+        f0, f1 = int(tl.first[t]), int(tl.last[t])
+        held = self.occ[f0:f1 + 1, j]
+        if (held >= 0).any():
+            return None, set(np.unique(held[held >= 0]).tolist())
+        n = f1 - f0 + 1
+        pick = np.arange(n)
+        if n > EVIDENCE_FRAMES:  # a fragment is one marker: a spread sample of its frames speaks for all
+            pick = np.unique(np.linspace(0, n - 1, EVIDENCE_FRAMES).round().astype(np.int64))
+        x = self.points[tl.order[int(tl.start[t]) + pick]].astype(np.float64)
+        frames = f0 + pick
+        n = len(x)
+        held_all = self.occ[frames] >= 0  # (n, R)
+        chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))  # (n, R), NaN where none
+        limit = np.abs(self.arc - self.arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
+        with np.errstate(invalid="ignore"):
+            viol = held_all & (chord > limit[None, :])
+        if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
+            fr, tr = np.nonzero(viol)
+            return None, set(self.occ[frames[fr], tr].tolist())
+        mean, scale = self.predict(j, frames)
+        decisive = scale < DECISIVE * self.spacing[j]
+        if not decisive.any():
+            return None, set()
+        miss = np.sqrt(np.sum((x[decisive] - mean[decisive]) ** 2, axis=1)) / scale[decisive]
+        fit = float(miss.mean())
+        if fit > GATE:
+            return None, set()
+        return fit + SHORT_COST / np.count_nonzero(decisive), set()
+
+    def displacing_cost(self, t: int, j: int, obstacles: tuple) -> float | None:
+        """The cost of trace j taking fragment t once `obstacles` (labelled fragments) are let go, when that
+        is lower by DISPLACE_MARGIN than each obstacle's own cost without t (each would have come after t,
+        had t been seen first); else None."""
+        was = [(o, int(self.label[o])) for o in obstacles]
+        for o, _ in was:
+            self.release(o)
+        try:
+            mine = self.cost(t, j)
+            theirs = [self.cost(o, jo) for o, jo in was] if mine is not None else []
+        finally:
+            for o, jo in was:
+                self.take(o, jo)
+        if mine is None or any(c is not None and mine > c - DISPLACE_MARGIN for c in theirs):
+            return None
+        return mine
+
+    # --- growing ------------------------------------------------------------------------
+
+    def _push(self, c: float, t: int, j: int, obstacles: tuple = ()):
+        self.counter += 1
+        heapq.heappush(self.heap, (c, self.counter, t, j, obstacles))
+
+    def _consider(self, t: int, j: int):
+        """Queue trace j taking fragment t: as things stand, or in place of the one labelled fragment in
+        its way when that is the cheaper labelling."""
+        c, obstacles = self.evaluate(t, j)
+        if c is not None:
+            self._push(c, t, j)
+        elif 0 < len(obstacles) <= MAX_DISPLACED and (t, j) not in self.displaced:
+            obstacles = tuple(sorted(obstacles))
+            if not self.seed[list(obstacles)].any():
+                c = self.displacing_cost(t, j, obstacles)
+                if c is not None:
+                    self._push(c, t, j, obstacles)
+
+    def propose(self, t: int, j: int):
+        """Queue the pairings that fragment t on trace j bears on: unlabelled fragments alive within
+        PROPOSE_SECONDS of it and near it, for traces j-2 .. j+2."""
+        tl = self.tl
+        f0, f1 = int(tl.first[t]), int(tl.last[t])
+        lo, hi = max(0, f0 - self.propose_frames), min(self.n_frames - 1, f1 + self.propose_frames)
+        cand = np.unique(tl.point_tracklet[self.offsets[lo]:self.offsets[hi + 1]])
+        cand = cand[self.label[cand] < 0]
+        if len(cand) == 0:
+            return
+        # near: where the two overlap in time, within two spacings' reach at their first common frame;
+        # else, the time between them bridged within gamma_max and that reach
+        c0 = np.maximum(tl.first[cand], f0)
+        c1 = np.minimum(tl.last[cand], f1)
+        overlap = c0 <= c1
+        later = tl.first[cand] > f1
+        k_u = np.where(overlap, c0, np.where(later, tl.first[cand], tl.last[cand]))
+        k_t = np.where(overlap, c0, np.where(later, f1, f0))
+        p_u = self.points[tl.order[tl.start[cand] + k_u - tl.first[cand]]].astype(np.float64)
+        p_t = self.path(t)[k_t - f0]  # from the fragment: t may just have been let go
+        d = np.sqrt(np.sum((p_u - p_t) ** 2, axis=1))
+        # its continuation on trace j: a fragment that begins (ends) within PROPOSE_SECONDS after (before) it
+        follows = (later & (tl.first[cand] - f1 <= self.propose_frames)) | (
+            (tl.last[cand] < f0) & (f0 - tl.last[cand] <= self.propose_frames))
+        for jj in range(max(0, j - 2), min(self.n_traces, j + 3)):
+            if jj == j:  # bridged within what the marker can move
+                near = follows & (d <= self.gamma_max)
+            else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
+                near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
+            for u in cand[near].tolist():
+                self._consider(u, jj)
+
+    def run(self, progress=None):
+        """Label from the selection outward until no admissible pairing is left."""
+        seeds = self.seed_selection()
+        for j, t in enumerate(seeds.tolist()):
+            self.propose(t, j)
+        self.run_queue(progress)
+
+    def seed_selection(self) -> np.ndarray:
+        """Each selected point's fragment is its trace's, for good -> (R,) those fragments."""
+        seeds = self.tl.point_tracklet[self.init_points].astype(np.int64)
+        for j, t in enumerate(seeds.tolist()):
+            self.take(t, j)
+            self.seed[t] = True
+        return seeds
+
+    def run_queue(self, progress=None):
+        """Take the queued pairings, cheapest first, until none is admissible."""
+        taken = 0
+        while self.heap:
+            c, _, t, j, obstacles = heapq.heappop(self.heap)
+            if self.label[t] >= 0:
+                continue
+            if obstacles:
+                if (self.label[list(obstacles)] < 0).any():  # some gone already: as things stand now
+                    self._consider(t, j)
+                    continue
+                now = self.displacing_cost(t, j, obstacles)
+            else:
+                now = self.cost(t, j)
+            if now is None:
+                self._consider(t, j)  # something else may be in its way now
+                continue
+            if now > c + 1e-9:  # something labelled next to it since: queue it again at its new cost
+                self._push(now, t, j, obstacles)
+                continue
+            was = [(o, int(self.label[o])) for o in obstacles]
+            for o, jo in was:
+                self.release(o)
+                self.displaced.add((o, jo))
+            self.take(t, j)
+            for o, jo in was:
+                self.propose(o, jo)  # it may be another trace's marker, and what it blocked is free
+            self.propose(t, j)
+            taken += 1
+            if progress is not None and taken % 256 == 0:
+                progress()
+
+    def write(self, arrays: RopeArrays):
+        """The labelling into `arrays`: held samples observed; the others invented, linearly interpolated
+        along each trace in time (held at the take's ends) until gap repair re-estimates them."""
+        tl = self.tl
+        held = self.occ >= 0
+        for j in range(self.n_traces):
+            k = np.flatnonzero(held[:, j])
+            t = self.occ[k, j]
+            pidx = tl.order[tl.start[t] + k - tl.first[t]].astype(np.int64)
+            arrays.observe_frames(k, j, pidx, self.points[pidx])
+            miss = np.flatnonzero(~held[:, j])
+            if len(miss) and len(k):
+                for c in range(3):
+                    arrays.pos[miss, j, c] = np.interp(miss, k, self.pos[k, j, c])
+        return arrays
+
+
+def label_fragments(session, tracklets, init_points, rest_spacing, res, arrays: RopeArrays, progress=None):
+    """The default offline method: fill `arrays` with the fragment labelling grown from the selection."""
+    lab = FragmentLabeller(session.points, session.offsets, tracklets, init_points, rest_spacing, res)
+    lab.run(progress)
+    lab.write(arrays)
+    return lab

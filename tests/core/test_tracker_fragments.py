@@ -1,0 +1,134 @@
+"""The default offline method (fragments labelled the surest first) and the init that keeps every selected
+marker, on hand-made takes whose right answer is known (the fixture of test_tracker_default)."""
+
+import numpy as np
+import pytest
+from test_tracker_default import SPACING, check_labels, rope_names, rope_take, session_of
+
+from ropemocap_addon.core.tracker import RopeSelection, TrackParams, track
+from ropemocap_addon.core.tracker.api import OBSERVED
+from ropemocap_addon.core.tracker.fragment_labelling import FragmentLabeller
+from ropemocap_addon.core.tracker.params import resolve
+from ropemocap_addon.core.tracker.tracklets import build
+
+
+def moving_rope_take(n_frames=240, n_rope=10, fps=120.0, speed=1.5):
+    """(F, R + 12, 3) a rope swinging from frame 0 on (no still stretch): its markers move at up to
+    `speed` m/s around a pivot above trace 0; character points 1.5 m away."""
+    t = np.arange(n_frames) / fps
+    s = np.arange(n_rope) * SPACING
+    length = s[-1]
+    omega = speed / max(length, 1e-9)
+    amp = 0.6  # radians
+    ang = amp * np.sin(omega / amp * t)  # a pendulum-like swing, fastest at the bottom
+    rope = np.zeros((n_frames, n_rope, 3))
+    rope[:, :, 0] = np.sin(ang)[:, None] * s[None]
+    rope[:, :, 1] = 2.0 - np.cos(ang)[:, None] * s[None]
+    rng = np.random.default_rng(1)
+    char = np.broadcast_to(np.array([1.5, 1.0, 0.0]) + rng.normal(0, 0.25, (12, 3)), (n_frames, 12, 3))
+    return np.concatenate([rope, char], axis=1)
+
+
+@pytest.mark.parametrize("online", [False, True])
+def test_a_marker_hidden_in_most_of_the_init_window_is_kept(online):
+    """Marker 6 is seen at the init frame and then hidden for 0.2 s (most of the 30-frame init window): the
+    thesis's init would drop it; here it stays a trace, invented while hidden and observed once it is back."""
+    dense = rope_take()
+    dense[1:25, 6] = np.nan
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=online))
+    assert r.n_traces == 10
+    check_labels(s, dense, r)
+    assert np.all(r.rope_status[30:, 6] == OBSERVED)
+    thesis = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(method="thesis"))
+    assert thesis.n_traces == 9  # the thesis's init, kept as written, drops it
+
+
+def test_a_rope_already_moving_at_the_init_frame_keeps_every_marker_in_its_order():
+    """Init at frame 60 of a rope swinging at up to 1.5 m/s: every selected marker is a trace, in rope
+    order from the pivot down, each on its own marker for the whole take."""
+    dense = moving_rope_take()
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 60)
+    assert r.n_traces == 10
+    check_labels(s, dense, r)
+    assert np.mean(r.rope_status == OBSERVED) > 0.99
+
+
+def test_a_hanging_rope_with_a_marker_missing_around_init_is_not_reordered():
+    """A straight, still rope whose marker 4 is hidden in the frames after the init frame: the order is the
+    chain's at the init frame, and nothing later 'corrects' it."""
+    dense = rope_take(turn_hz=0.0)
+    dense[1:40, 4] = np.nan
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    np.testing.assert_allclose(r.rest_spacing, SPACING, rtol=0.06)
+    check_labels(s, dense, r)
+
+
+def test_a_motionless_body_marker_beside_a_swinging_rope_is_not_taken():
+    """While marker 8 is hidden for 60 frames, a still body marker sits where marker 8 was when it
+    vanished, and the rope swings away from it: the rope's prediction of trace 8 (between 7 and 9, which
+    move on) leaves it, so it never becomes rope; marker 8 is taken again when it is back."""
+    dense = moving_rope_take()
+    k = 100
+    body = np.full((dense.shape[0], 1, 3), np.nan)
+    body[k:k + 60, 0] = dense[k, 8]
+    dense = np.concatenate([dense, body], axis=1)
+    dense[k:k + 60, 8] = np.nan
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 60)
+    col = np.broadcast_to(np.arange(dense.shape[1]), dense.shape[:2])[np.all(np.isfinite(dense), axis=2)]
+    assert not np.any(r.point_trace[col == dense.shape[1] - 1] >= 0)
+    check_labels(s, dense, r)
+    assert np.all(r.rope_status[k + 60:, 8] == OBSERVED)
+
+
+def test_a_ghost_inside_a_gap_off_the_rope_is_not_taken():
+    """A 10-frame reflection 12 cm from hidden marker 5, off the rope's line: out of the ellipsoid the rope
+    allows between markers 4 and 6, so not rope."""
+    dense = rope_take(turn_hz=1.0)
+    ghost = np.full((dense.shape[0], 1, 3), np.nan)
+    dense[100:110, 5] = np.nan
+    ghost[100:110, 0] = rope_take(turn_hz=1.0)[100:110, 5] + np.array([0.0, 0.0, 0.12])
+    dense = np.concatenate([dense, ghost], axis=1)
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    col = np.broadcast_to(np.arange(dense.shape[1]), dense.shape[:2])[np.all(np.isfinite(dense), axis=2)]
+    assert not np.any(r.point_trace[col == dense.shape[1] - 1] >= 0)
+    check_labels(s, dense, r)
+
+
+def _labeller(dense, init_frame=0):
+    s = session_of(dense)
+    res = resolve(TrackParams(), s.fps, s.metres_per_unit, s.n_frames - init_frame)
+    tl = build(s, res.units(res.jump_m))
+    o = int(s.offsets[init_frame])
+    init_points = o + np.arange(10)
+    return s, tl, FragmentLabeller(s.points, s.offsets, tl, init_points, np.full(9, SPACING), res)
+
+
+def test_a_fragment_cheaper_than_the_one_in_its_way_takes_its_place():
+    """Trace 3's gap (frames 60-79) is first given, by hand, to a fragment of a point 6 cm off the rope; the
+    true marker's fragment over those frames fits the rope's prediction far better and takes its place,
+    and the displaced one is never rope again."""
+    true = rope_take(turn_hz=1.0)
+    dense = true.copy()
+    dense[60:80, 3] = np.nan
+    impostor = np.full((true.shape[0], 2, 3), np.nan)
+    impostor[60:80, 0] = true[60:80, 3] + np.array([0.0, 0.0, 0.06])
+    impostor[60:80, 1] = true[60:80, 3]  # marker 3 itself, as a fragment of its own
+    dense = np.concatenate([dense, impostor], axis=1)
+    s, tl, lab = _labeller(dense)
+    frame_of = np.repeat(np.arange(s.n_frames), np.diff(s.offsets))
+    col = np.broadcast_to(np.arange(dense.shape[1]), dense.shape[:2])[np.all(np.isfinite(dense), axis=2)]
+    fake = int(tl.point_tracklet[np.flatnonzero((col == 22) & (frame_of == 60))[0]])
+    real = int(tl.point_tracklet[np.flatnonzero((col == 23) & (frame_of == 60))[0]])
+    seeds = lab.seed_selection()
+    lab.take(fake, 3)  # the wrong one first
+    for j, t in enumerate(seeds.tolist()):
+        lab.propose(t, j)
+    lab.propose(fake, 3)
+    lab.run_queue()
+    assert lab.label[real] == 3
+    assert lab.label[fake] == -1
