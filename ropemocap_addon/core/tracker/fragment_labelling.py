@@ -39,6 +39,8 @@ from .state import RopeArrays
 
 #: share of a fragment's frames that may break the rope's reach (merges, noise); none below 1 / this
 VIOLATION_SHARE = 0.02
+#: markers are taped at most this much farther apart than their mean spacing (irregular by up to 20 %)
+TAPE_SPREAD = 1.2
 #: how far the rope bends: the farthest a marker is from the straight continuation of the two labelled
 #: markers beside it, per unit of arc out to it (0.5: about 30°)
 BEND = 0.5
@@ -75,6 +77,11 @@ class FragmentLabeller:
         self.n_frames = len(offsets) - 1
         self.rest = np.asarray(rest_spacing, dtype=np.float64)
         self.arc = np.concatenate(([0.0], np.cumsum(self.rest)))  # (R,) arc length of each trace
+        # (R,) the arc the reach allows: a spacing measured as a chord is only a lower bound (the rope may
+        # have hung in a curve there), so each segment may be as long as taping makes any (TAPE_SPREAD
+        # over the mean spacing)
+        longest = np.maximum(self.rest, TAPE_SPREAD * float(np.mean(self.rest))) if len(self.rest) else self.rest
+        self.reach_arc = np.concatenate(([0.0], np.cumsum(longest)))
         self.n_traces = len(init_points)
         # (R,) each trace's spacing to its nearer neighbour: what its prediction must resolve
         self.spacing = np.minimum(np.concatenate(([np.inf], self.rest)), np.concatenate((self.rest, [np.inf])))
@@ -207,7 +214,8 @@ class FragmentLabeller:
           marker lies in the ellipsoid the rope between them allows, within about sqrt(f(1 − f))·slack
           of that point (slack = sqrt(arc² − chord²): a taut span pins it, a slack one does not);
         * two labelled traces in a row on one side (the thesis's N_j, eq. 3.4-3.5): the nearer moved by
-          the arc to j along the line from the farther; off by at most BEND per unit of that arc;
+          the arc to j along the line from the farther; off by at most BEND per unit of that arc, plus the
+          slack of the rope between the two (a fold there says nothing of the way on), in proportion;
         * with `ends`, at the first and last of `frames`, j's own samples before and after (:meth:`_own_motion`), and
           over all frames the line between them where there are both (:meth:`_between_own`).
         """
@@ -241,8 +249,12 @@ class FragmentLabeller:
             if not one.any():
                 continue
             out = np.abs(arc[j] - arc[np.maximum(s1, 0)])
+            back = np.abs(arc[np.maximum(s1, 0)] - arc[np.maximum(s2, 0)])
             mean = x1 + d * (out / np.where(nd > 0, nd, 1.0))[:, None]
-            add(one, mean, self.noise + BEND * out)
+            # the line from the farther one only points the way where the rope between the two is straight:
+            # its slack there (as for the bracket) widens the bound in proportion
+            slack_back = np.sqrt(np.maximum(back ** 2 - nd ** 2, 0.0))
+            add(one, mean, self.noise + BEND * out + slack_back * out / np.where(back > 0, back, 1.0))
         if ends:
             between = self._between_own(j, frames)
             if between is not None:
@@ -282,7 +294,7 @@ class FragmentLabeller:
         n = len(x)
         held_all = self.occ[frames] >= 0  # (n, R)
         chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))  # (n, R), NaN where none
-        limit = np.abs(self.arc - self.arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
+        limit = np.abs(self.reach_arc - self.reach_arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
         with np.errstate(invalid="ignore"):
             viol = held_all & (chord > limit[None, :])
         if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
@@ -293,7 +305,7 @@ class FragmentLabeller:
         if not decisive.any():
             return None, set()
         miss = np.sqrt(np.sum((x[decisive] - mean[decisive]) ** 2, axis=1)) / scale[decisive]
-        fit = float(miss.mean())
+        fit = float(np.median(miss))  # where the rope decides, t is there in most frames
         if fit > GATE:
             return None, set()
         return fit + SHORT_COST / np.count_nonzero(decisive), set()
@@ -362,7 +374,7 @@ class FragmentLabeller:
             if jj == j:  # bridged within what the marker can move
                 near = follows & (d <= self.gamma_max)
             else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
-                near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
+                near = overlap & (d <= abs(self.reach_arc[jj] - self.reach_arc[j]) * (1.0 + self.stretch) + self.tol)
             for u in cand[near].tolist():
                 self._consider(u, jj)
 

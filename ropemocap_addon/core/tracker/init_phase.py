@@ -110,7 +110,7 @@ def initialise(session, init_points: np.ndarray, k0: int, res, tracklets=None) -
             notes.append("init: rope order taken at a later frame where the rope is more stretched out")
     order = orient_high_end_first(order, average, session.up_index, END_TIE_M / session.metres_per_unit)
     idx, pos, init_points, average = idx[:, order], pos[:, order], init_points[order], average[order]
-    rest = _rest_from_window(idx, pos, average, notes, session.metres_per_unit)
+    rest = _rest_from_window(idx, pos, average, notes, session.metres_per_unit, BENT_FRACTION)
     return InitResult(init_points, idx, pos, average, rest, notes)
 
 
@@ -142,21 +142,27 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
         notes.append("init: rope order taken at a later frame where the rope is more stretched out")
     order = orient_high_end_first(order, pts0, session.up_index, END_TIE_M / session.metres_per_unit)
     idx, pos, init_points, pts0 = idx[:, order], pos[:, order], init_points[order], pts0[order]
-    rest = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit)
+    # the chords as seen: a marker taped off its even place gives a short chord that is no bend, so no
+    # chord is raised to the median here; a rope bent at the init frame is measured longer by the
+    # tracking that follows (methods: the labelling is redone with the spacing it saw)
+    rest = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit, bent_fraction=None)
     return InitResult(init_points, idx, pos, pos.mean(axis=0), rest, notes)
 
 
-def _rest_from_window(idx, pos, average, notes, metres_per_unit):
+def _rest_from_window(idx, pos, average, notes, metres_per_unit, bent_fraction=0.1):
     """(R-1,) rest spacing from the window's chords: the mean chord where both markers are seen (else
-    the chord of `average`), and a chord shorter than the median by BENT_FRACTION taken as bent (the
-    median instead: a chord is never longer than the rope between two markers)."""
+    the chord of `average`), and (unless bent_fraction is None) a chord shorter than the median by
+    bent_fraction taken as bent (the median instead: a chord is never longer than the rope between two
+    markers)."""
     both = (idx[:, :-1] >= 0) & (idx[:, 1:] >= 0)
     seg = np.sqrt(((pos[:, 1:] - pos[:, :-1]) ** 2).sum(axis=2))
     with np.errstate(invalid="ignore", divide="ignore"):
         rest = np.where(both.any(axis=0), (seg * both).sum(axis=0) / both.sum(axis=0),
                         np.sqrt(((average[1:] - average[:-1]) ** 2).sum(axis=1)))
+    if bent_fraction is None:
+        return rest
     median = float(np.median(rest))
-    bent = rest < (1.0 - BENT_FRACTION) * median
+    bent = rest < (1.0 - bent_fraction) * median
     if bent.any():
         notes.append(f"init: {int(bent.sum())} segment(s) shorter than the median spacing taken as bent "
                      f"(rest spacing {median * metres_per_unit:.3f} m)")

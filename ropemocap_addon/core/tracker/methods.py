@@ -15,9 +15,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from .default import track_default
 from .fragment_labelling import label_fragments
 from .init_phase import init_from_selection, initialise
+from .state import refine_rest_spacing
 from .thesis import track_thesis
 
 
@@ -41,7 +44,23 @@ def _track_thesis(session, tracklets, init, res, arrays, k0, progress):
 
 
 def _track_fragments(session, tracklets, init, res, arrays, k0, progress):
-    label_fragments(session, tracklets, init.init_points, init.rest_spacing, res, arrays)
+    """Label, and once more if the labelling saw the rope longer between two markers than the init frame
+    said: a chord at the init frame is only a lower bound on the rope between two markers (a rope hanging
+    in a curve is longer), and a bound too short refuses the markers of that rope once it is pulled taut."""
+    rest = init.rest_spacing.astype(np.float64)
+    for _ in range(RELABEL_PASSES):
+        label_fragments(session, tracklets, init.init_points, rest, res, arrays)
+        longer = refine_rest_spacing(arrays, rest)
+        if not np.any(longer > rest + res.units(res.spacing_tol_m)):
+            return
+        arrays.reset(0, session.n_frames)
+        rest = longer
+    label_fragments(session, tracklets, init.init_points, rest, res, arrays)
+
+
+#: the labelling is redone at most this many times with the spacing it measured (each pass can only
+#: lengthen it: it converges in one or two)
+RELABEL_PASSES = 3
 
 
 THESIS = Method("thesis", initialise, _track_thesis, offline=False, refine_rest=False)

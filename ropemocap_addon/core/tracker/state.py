@@ -82,3 +82,23 @@ def nearest_observed_neighbours(observed: np.ndarray):
     right = np.minimum.accumulate(np.where(observed, ar, r)[::-1])[::-1]
     right = np.concatenate((right[1:], [r]))
     return left, right
+
+
+#: the rope's length between two markers is estimated as this percentile of the chords seen
+REST_PERCENTILE = 99.0
+
+
+def refine_rest_spacing(arrays: RopeArrays, rest: np.ndarray) -> np.ndarray:
+    """(R-1,) rest spacing = max(init estimate, 99th percentile of the chords observed over the take).
+
+    A chord is never longer than the rope between two markers, and a rope that was bent at the
+    init frame is taut at some time; the percentile keeps a rare wrong sample from counting.
+    """
+    out = rest.copy()
+    obs = arrays.status == OBSERVED
+    for j in range(len(rest)):
+        both = obs[:, j] & obs[:, j + 1]
+        if np.count_nonzero(both) >= 10:
+            d = np.sqrt(((arrays.pos[both, j + 1].astype(np.float64) - arrays.pos[both, j]) ** 2).sum(axis=1))
+            out[j] = max(out[j], float(np.percentile(d, REST_PERCENTILE)))
+    return out
