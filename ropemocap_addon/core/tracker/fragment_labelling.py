@@ -39,8 +39,6 @@ from .state import RopeArrays
 
 #: share of a fragment's frames that may break the rope's reach (merges, noise); none below 1 / this
 VIOLATION_SHARE = 0.02
-#: markers are taped at most this much farther apart than their mean spacing (irregular by up to 20 %)
-TAPE_SPREAD = 1.2
 #: how far the rope bends: the farthest a marker is from the straight continuation of the two labelled
 #: markers beside it, per unit of arc out to it (0.5: about 30°)
 BEND = 0.5
@@ -77,11 +75,6 @@ class FragmentLabeller:
         self.n_frames = len(offsets) - 1
         self.rest = np.asarray(rest_spacing, dtype=np.float64)
         self.arc = np.concatenate(([0.0], np.cumsum(self.rest)))  # (R,) arc length of each trace
-        # (R,) the arc the reach allows: a spacing measured as a chord is only a lower bound (the rope may
-        # have hung in a curve there), so each segment may be as long as taping makes any (TAPE_SPREAD
-        # over the mean spacing)
-        longest = np.maximum(self.rest, TAPE_SPREAD * float(np.mean(self.rest))) if len(self.rest) else self.rest
-        self.reach_arc = np.concatenate(([0.0], np.cumsum(longest)))
         self.n_traces = len(init_points)
         # (R,) each trace's spacing to its nearer neighbour: what its prediction must resolve
         self.spacing = np.minimum(np.concatenate(([np.inf], self.rest)), np.concatenate((self.rest, [np.inf])))
@@ -294,7 +287,7 @@ class FragmentLabeller:
         n = len(x)
         held_all = self.occ[frames] >= 0  # (n, R)
         chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))  # (n, R), NaN where none
-        limit = np.abs(self.reach_arc - self.reach_arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
+        limit = np.abs(self.arc - self.arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
         with np.errstate(invalid="ignore"):
             viol = held_all & (chord > limit[None, :])
         if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
@@ -374,7 +367,7 @@ class FragmentLabeller:
             if jj == j:  # bridged within what the marker can move
                 near = follows & (d <= self.gamma_max)
             else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
-                near = overlap & (d <= abs(self.reach_arc[jj] - self.reach_arc[j]) * (1.0 + self.stretch) + self.tol)
+                near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
             for u in cand[near].tolist():
                 self._consider(u, jj)
 
