@@ -47,8 +47,9 @@ MAX_ROPE_MARKERS = 40
 
 def add_selection_arguments(parser: argparse.ArgumentParser) -> None:
     """--init-frame N and exactly one of --select-ids / --select-box / --select-auto."""
-    parser.add_argument("--init-frame", type=int, required=True, metavar="N",
-                        help="frame number (as in the file) where the rope hangs still and is selected")
+    parser.add_argument("--init-frame", type=_init_frame_arg, required=True, metavar="N|auto",
+                        help="frame number (as in the file) where the rope hangs still and is selected; 'auto' "
+                             "(with --select-auto): the frame where the rope found is stillest, all of it seen")
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--select-ids", nargs="+", metavar="NAME",
                        help="the rope markers' names at the init frame, as written in the file")
@@ -58,9 +59,33 @@ def add_selection_arguments(parser: argparse.ArgumentParser) -> None:
                        help="find the rope automatically (refuses when unsure)")
 
 
+def _init_frame_arg(text: str):
+    """--init-frame: a frame number, or 'auto'."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a frame number or 'auto', got {text!r}") from None
+
+
+def resolve_init_frame(args, session, params=None) -> tuple[int, str | None]:
+    """The init frame number: as given, or for `--init-frame auto` the one the rope detection chooses
+    (selection.auto_init_frame) -> (frame number, the note saying which and why, or None)."""
+    if args.init_frame != "auto":
+        return int(args.init_frame), None
+    from ..tracker.selection import auto_init_frame
+
+    return auto_init_frame(session, params)
+
+
 def selection_from_args(args, session=None) -> tuple[RopeSelection, int]:
     """Parsed selection options -> (RopeSelection, init frame number). With `session`, a box is
-    also checked to hold no more than a rope's markers (:func:`check_rope_size`)."""
+    also checked to hold no more than a rope's markers (:func:`check_rope_size`), and `--init-frame
+    auto` is resolved to a frame number (without it, the init frame is returned as 'auto')."""
+    if getattr(args, "init_frame", None) == "auto" and not getattr(args, "select_auto", False):
+        raise CommandError("--init-frame auto chooses the frame where the rope found automatically is stillest: "
+                           "use it with --select-auto, or give the frame number where you selected the rope")
     if getattr(args, "select_ids", None):
         names = list(args.select_ids)
         twice = sorted({n for n in names if names.count(n) > 1})
@@ -80,6 +105,10 @@ def selection_from_args(args, session=None) -> tuple[RopeSelection, int]:
         sel = RopeSelection(kind="auto")
     else:
         raise CommandError("choose the rope with --select-ids, --select-box or --select-auto")
+    if args.init_frame == "auto":
+        if session is None:
+            return sel, "auto"
+        return sel, resolve_init_frame(args, session)[0]
     if session is not None:
         check_rope_size(sel, int(args.init_frame), session)
     return sel, int(args.init_frame)
@@ -136,11 +165,14 @@ def run(args) -> int:
     selection, init_frame = selection_from_args(args)
     check_out_dir(args.out)  # before the long work, not after it
     session = formats.read(args.session)
-    check_rope_size(selection, init_frame, session)
     try:
+        init_frame, frame_note = resolve_init_frame(args, session, params)
+        check_rope_size(selection, init_frame, session)
         result = track(session, selection, init_frame, params)
     except TrackError as exc:  # the tracker's messages are about this take: name its file
         raise TrackError(f"{args.session}: {exc}") from None
+    if frame_note:
+        result.notes.insert(0, frame_note)
     out = write_track_outputs(result, session, args.out)
     obs = int(np.count_nonzero(result.rope_status == OBSERVED))
     print(f"{out}: {result.n_traces} rope traces over {session.n_frames} frames "

@@ -63,6 +63,13 @@ EXTRA_PENALTY = 0.3
 #: a rope at rest bends sharply only where something supports it: a bent chord needs one of its markers
 #: within this height (m) of the floor (the lowest still point); mid-air, an idle rope hangs smoothly
 FLOOR_BAND_M = 0.1
+#: while either moves, rope neighbours' distance changes by at most this share of its largest
+LINK_CHANGE = 0.2
+#: rope neighbours move together: over the frames both are seen, the one that moves less moves at least
+#: this share of what the other does (a still body marker beside a swinging rope does not)
+MOVE_TOGETHER = 0.3
+#: score won per bending triple in a chain (the rope bends as it moves; what does not move shows nothing)
+BEND_BONUS = 0.5
 #: consecutive chords turn by less than this (radians) on the floor (FLOOR_BAND_M): a rope bends, a walk
 #: through a body zigzags
 MAX_TURN = np.radians(110.0)
@@ -296,4 +303,298 @@ def _remarks(det: Detection, dist: np.ndarray, s: float) -> list[str]:
             d = float(dist[end, near].min())
             out.append(f"the {name} end is uncertain: a point {d * 1000:.0f} mm from it was left out "
                        f"(a hand or body marker, or the rope's last marker beside one: check it)")
+    return out
+
+
+# --- the rope in the take's motion ----------------------------------------------------------------------
+#
+# One frame cannot tell a rope at rest from a standing person's markers; the take's motion can. For the
+# points of one frame, their fragments over a window of frames around it give each pair's distance
+# through time. Rope neighbours never stretch apart beyond the rope between them (their distance stays at
+# most their rest spacing, and is near it most of the time), the rope bends (the distance to the
+# next-but-one changes), and a body's cluster keeps every pairwise distance while it moves (rigid). A body
+# marker that sits one spacing from a rope marker at one instant is far from it a moment later.
+
+#: the rope's markers are taped irregularly by up to ±20 %: consecutive rest spacings within this factor
+#: of the chain's spacing (plus MARKER_NOISE_M)
+TAPING_TOL = 0.3
+#: rope neighbours are never farther apart over the window than at the (still) frame by more than this
+STRETCH_TOL = 0.05
+#: weight of a pair seen together for too short a time to judge its motion
+NO_EVIDENCE_WEIGHT = 0.5
+#: at the frame, a chord is at least this fraction of its pair's rest spacing (the rope bends, never folds)
+MOTION_BEND_MIN = 0.55
+#: a pair's distance is "taut" at this fraction of its largest distance over the window
+TAUT_FRACTION = 0.85
+#: a pair is well observed when both are seen together over this many seconds of the window
+FULL_EVIDENCE_S = 0.5
+#: a triple "bends" when its outer distance changes by more than this (m) + BEND_CHANGE_FRACTION·s
+BEND_CHANGE_M = 0.02
+BEND_CHANGE_FRACTION = 0.05
+#: ... and keeps its shape (rigid) when every distance of it changes by less than this (m) + RIGID·s
+RIGID_CHANGE_M = 0.008
+RIGID_CHANGE_FRACTION = 0.03
+#: points that moved less than this (m) over the window show no motion (their shape says nothing)
+MOVED_M = 0.08
+#: the chain shows its motion when at least this share of its triples (and two) move
+MOVED_SHARE = 0.25
+#: score lost per rigid triple in a chain (a body's cluster moves as one; the rope bends)
+RIGID_PENALTY = 1.5
+#: while either moves, rope neighbours' distance changes by at most this share of its largest
+LINK_CHANGE = 0.2
+#: rope neighbours move together: over the frames both are seen, the one that moves less moves at least
+#: this share of what the other does (a still body marker beside a swinging rope does not)
+MOVE_TOGETHER = 0.3
+#: score won per bending triple in a chain (the rope bends as it moves; what does not move shows nothing)
+BEND_BONUS = 0.5
+#: points that showed no motion kept inside a chain's moving run (seen only briefly)
+MAX_STILL_INSIDE = 2
+#: a body's rigid cluster: points this close (m) keeping their distances (RIGID_CHANGE_M) while they move
+CLUSTER_REACH_M = 0.4
+#: at each spacing, this many of the best-scoring chains are judged
+JUDGED_CHAINS = 4
+#: consecutive chords turn by less than this at the frame (a rope curves, a walk through a body zigzags)
+MOTION_MAX_TURN = np.radians(120.0)
+#: the markers term rises from 0 at 3 markers to 1 at this many when the motion shows a bending chain
+MOTION_FULL_MARKERS = 10
+#: the motion term: a moving chain whose triples bend in at least this share is surely not rigid
+BEND_SHARE_FULL = 0.75
+
+
+@dataclass
+class MotionDetection(Detection):
+    """The best chain found in the take's motion: indices into the P points of the frame, chain order;
+    chords_m at the frame. Beyond Detection's terms:"""
+
+    motion_term: float = 1.0
+    #: interior triples of the chain: how many bend, how many keep their shape, how many moved at all
+    n_bending: int = 0
+    n_rigid: int = 0
+    n_moving: int = 0
+    #: (len(path)-1,) each consecutive pair's largest distance over the window (its rest spacing, m)
+    rest_m: np.ndarray = None
+    moved: bool = False
+
+    def why_not(self) -> str:
+        """Plain words: what makes this chain not (surely) a rope."""
+        out = []
+        if len(self.path) < MOTION_FULL_MARKERS:
+            out.append(f"only {len(self.path)} markers in a row")
+        if self.n_moving and self.n_rigid:
+            out.append(f"{self.n_rigid} of its {self.n_moving} moving bends keep their shape (a rigid body's cluster)")
+        elif self.moved and self.n_bending == 0:
+            out.append("it moves without bending (a rigid body's cluster)")
+        elif not self.moved:
+            out.append("nothing in it moves around this frame (at one instant a rope at rest and a standing person "
+                       "look alike)")
+        if self.regularity < 0.8:
+            out.append(f"its spacings are irregular (regularity {self.regularity:.2f})")
+        if self.uniqueness < 0.8:
+            out.append(f"another chain of points scores nearly as well (uniqueness {self.uniqueness:.2f})")
+        return "; ".join(out) or "its confidence is low"
+
+
+def window_distances(traj_m: np.ndarray):
+    """(W, P, 3) positions in metres (NaN: not seen) -> (W, P, P) distances (NaN where either is unseen)."""
+    return np.sqrt(((traj_m[:, :, None, :] - traj_m[:, None, :, :]) ** 2).sum(axis=3))
+
+
+def detect_moving_chain(traj_m: np.ndarray, w0: int, fps: float) -> MotionDetection | None:
+    """(W, P, 3) the frame's P points followed along their fragments over W frames (metres, NaN where a
+    fragment is not there; row w0 is the frame itself, all seen) -> the best rope chain, or None when no
+    chain of 3 exists. `fps`: frames per second of the window's rows."""
+    traj = np.asarray(traj_m, dtype=np.float64)
+    w, p_n = traj.shape[:2]
+    if p_n < 3:
+        return None
+    p0 = traj[w0]
+    dd = window_distances(traj)
+    seen = np.isfinite(dd)
+    n_ov = seen.sum(axis=0)
+    with np.errstate(invalid="ignore", all="ignore"):
+        dmax = np.where(n_ov > 0, np.nanmax(np.where(seen, dd, -np.inf), axis=0), np.nan)
+        dmin = np.where(n_ov > 0, np.nanmin(np.where(seen, dd, np.inf), axis=0), np.nan)
+        taut = (np.where(seen, dd >= TAUT_FRACTION * dmax[None], False).sum(axis=0) / np.maximum(n_ov, 1))
+    d0 = dd[w0]
+    change = dmax - dmin
+    disp = np.sqrt(np.nanmax(((traj - p0[None]) ** 2).sum(axis=2), axis=0))  # (P,) farthest from the frame
+    moving = disp >= MOVED_M
+    # each point's farthest from the frame over the frames where the other is seen too
+    step = np.sqrt(((traj - p0[None]) ** 2).sum(axis=2))  # (W, P)
+    pair_disp = np.nanmax(np.where(seen, step[:, :, None], -np.inf), axis=0)
+    pair_disp = np.where(n_ov > 0, pair_disp, 0.0)
+    together = np.minimum(pair_disp, pair_disp.T) >= MOVE_TOGETHER * np.maximum(pair_disp, pair_disp.T)
+    together |= np.maximum(pair_disp, pair_disp.T) < MOVED_M
+    evidence = np.minimum(1.0, n_ov / max(1.0, FULL_EVIDENCE_S * fps))
+    np.fill_diagonal(dmax, np.inf)
+    # a body's cluster: a point that keeps its distances to two others close by while they move (a hand's
+    # markers); the rope's own neighbours keep theirs too, but its next-but-one does not
+    near = (dmax <= CLUSTER_REACH_M) & (change < RIGID_CHANGE_M) & (n_ov >= 3)
+    np.fill_diagonal(near, False)
+    near &= moving[:, None] | moving[None, :]
+    nf = near.astype(np.float64)
+    cluster = ((nf @ nf) * nf).sum(axis=1) > 0  # in a triangle of mutually rigid pairs
+    stats = dict(d0=d0, dmax=dmax, change=change, taut=taut, n_ov=n_ov, moving=moving, cluster=cluster)
+    judged = []
+    # the chains that score best at each spacing are judged; the most confident of those the motion shows
+    # wins (a long chain of a body at rest may outscore the rope, it does not show the rope's motion), and
+    # its uniqueness is against the most confident other chain sharing no point with it
+    for sp in candidate_spacings(np.where(np.isfinite(dmax), dmax, np.inf)):
+        found = _moving_chains(p0, d0, dmax, change, taut, evidence, moving, sp, together)
+        judged += [_judge(path, stats) for _score, path in found[:JUDGED_CHAINS] if len(path) >= 3]
+    if not judged:
+        return None
+    judged.sort(key=lambda d: (d.moved, d.confidence, len(d.path)), reverse=True)
+    det = judged[0]
+    members = set(det.path)
+    rival = next((d.confidence for d in judged[1:] if d.moved == det.moved and not members & set(d.path)), 0.0)
+    det.uniqueness = max(0.0, 1.0 - rival / det.confidence) if det.confidence > 0 else 0.0
+    det.confidence *= det.uniqueness
+    path, med = det.path, det.spacing_m
+    in_path = np.zeros(p_n, dtype=bool)
+    in_path[path] = True
+    for name, end in (("first", path[0]), ("last", path[-1])):
+        near = np.flatnonzero(~in_path & (d0[end] <= med * (1 + TAPING_TOL)))
+        if len(near):
+            det.remarks.append(f"the {name} end is uncertain: a point {float(d0[end, near].min()) * 1000:.0f} mm "
+                               "from it was left out (a hand marker, or the rope's last marker beside one: check it)")
+    return det
+
+
+def _judge(path, st) -> MotionDetection:
+    """One chain's confidence, before its uniqueness, from the window's pair statistics (detect_moving_chain)."""
+    moving, change, n_ov, dmax, taut = st["moving"], st["change"], st["n_ov"], st["dmax"], st["taut"]
+    path = list(path)
+    # the rope moves as a whole: when some of the chain moves, what showed no motion beyond it (a body at
+    # rest beyond the hand that holds the rope) is not shown to be rope: the chain is cut to its moving run
+    # (a marker or two that showed no motion inside it, seen only briefly, is kept)
+    mv = moving[path]
+    if np.count_nonzero(mv) >= 3:
+        runs, cur = [], None
+        for i in np.flatnonzero(mv).tolist():
+            if cur is not None and i - cur[1] <= MAX_STILL_INSIDE + 1:
+                cur[1] = i
+                cur[2] += 1
+            else:
+                cur = [i, i, 1]
+                runs.append(cur)
+        a, b, _n = max(runs, key=lambda r: r[2])
+        path = path[a:b + 1]
+    # an end in a body's rigid cluster is the hand holding the rope (or a body chain): it is cut off
+    cluster = st["cluster"]
+    while len(path) > 3 and cluster[path[-1]]:
+        path = path[:-1]
+    while len(path) > 3 and cluster[path[0]]:
+        path = path[1:]
+    rest = dmax[path[:-1], path[1:]]
+    med = float(np.median(rest))
+    regular = np.abs(rest - med) <= TAPING_TOL * med + MARKER_NOISE_M
+    regularity = float(np.mean(regular * taut[path[:-1], path[1:]] ** 0.5))
+    n_bend = n_rigid = n_mov = 0
+    for a, b, c in zip(path[:-2], path[1:-1], path[2:], strict=True):
+        if not (moving[a] or moving[b] or moving[c]) or n_ov[a, c] < 3:
+            continue
+        n_mov += 1
+        n_bend += change[a, c] > BEND_CHANGE_M + BEND_CHANGE_FRACTION * med
+        n_rigid += _rigid(change, a, b, c, med)
+    moved = n_mov >= max(2, MOVED_SHARE * (len(path) - 2))
+    if moved and n_mov:
+        motion_term = min(1.0, (n_bend / n_mov) / BEND_SHARE_FULL) * (1.0 - n_rigid / n_mov)
+        markers_term = min(1.0, (len(path) - 3) / (MOTION_FULL_MARKERS - 3))
+    else:  # no motion seen: one frame's shape only, judged as strictly as the still detector judges it
+        motion_term = 1.0
+        markers_term = min(1.0, (len(path) - 3) / (FULL_MARKERS - 3))
+    return MotionDetection(path=path, spacing_m=med, confidence=markers_term * regularity * motion_term,
+                           markers_term=markers_term, regularity=regularity, uniqueness=1.0,
+                           chords_m=st["d0"][path[:-1], path[1:]],
+                           motion_term=motion_term, n_bending=int(n_bend), n_rigid=int(n_rigid), n_moving=int(n_mov),
+                           rest_m=rest, moved=moved)
+
+
+def _rigid(change, a, b, c, s) -> bool:
+    lim = RIGID_CHANGE_M + RIGID_CHANGE_FRACTION * s
+    return bool(change[a, b] < lim and change[b, c] < lim and change[a, c] < lim)
+
+
+def _moving_chains(p0, d0, dmax, change, taut, evidence, moving, s, together) -> list[tuple[float, list]]:
+    """Greedy chains at spacing s over the window's pair statistics -> [(score, path)], best first."""
+    lo_r, hi_r = s * (1 - TAPING_TOL) - MARKER_NOISE_M, s * (1 + TAPING_TOL) + MARKER_NOISE_M
+    # rope neighbours never stretch apart: over the window, never farther than the rope between them
+    # (at a still frame the rope hangs, its chords are its spacings: never farther than at the frame)
+    ok = (dmax >= lo_r) & (dmax <= hi_r) & (d0 >= MOTION_BEND_MIN * dmax)
+    ok &= dmax <= d0 * (1 + STRETCH_TOL) + MARKER_NOISE_M
+    # ... and move with each other: while either moves, their distance stays near the rope between them
+    # (a body marker beside the rope at one instant is elsewhere the next; across a joint it swings)
+    either = moving[:, None] | moving[None, :]
+    ok &= ~either | (change <= LINK_CHANGE * dmax + MARKER_NOISE_M)
+    ok &= together
+    # a pair seen together only briefly says little either way: its weight tends to NO_EVIDENCE_WEIGHT
+    weight = np.where(ok, evidence * taut + (1 - evidence) * NO_EVIDENCE_WEIGHT, np.nan)
+    crowd = (d0 < MOTION_BEND_MIN * s).sum(axis=1) - 1
+    node = -0.5 * crowd
+    p_n = len(p0)
+
+    def gain_of(path, c):
+        b = path[-1]
+        g = weight[b, c] + node[c]
+        if len(path) >= 2:
+            a = path[-2]
+            if moving[a] or moving[b] or moving[c]:
+                if _rigid(change, a, b, c, s):
+                    g -= RIGID_PENALTY
+                elif change[a, c] > BEND_CHANGE_M + BEND_CHANGE_FRACTION * s:
+                    g += BEND_BONUS
+        return g
+
+    def step(path, in_path):
+        b = path[-1]
+        cand = np.flatnonzero(~np.isnan(weight[b]) & ~in_path)
+        if len(cand) == 0:
+            return None, 0.0
+        keep = d0[np.ix_(cand, path[:-1])].min(axis=1) >= MOTION_BEND_MIN * s if len(path) > 1 else \
+            np.ones(len(cand), bool)
+        if len(path) >= 2:
+            u = p0[b] - p0[path[-2]]
+            v = p0[cand] - p0[b]
+            cosang = (v @ u) / (np.linalg.norm(v, axis=1) * np.linalg.norm(u) + 1e-12)
+            turn = np.arccos(np.clip(cosang, -1, 1))
+            keep &= turn < MOTION_MAX_TURN
+        else:
+            turn = np.zeros(len(cand))
+        cand, turn = cand[keep], turn[keep]
+        if len(cand) == 0:
+            return None, 0.0
+        gains = np.array([gain_of(path, int(c)) for c in cand]) - 0.2 * turn
+        i = int(np.argmax(gains))
+        return int(cand[i]), float(gains[i] + 0.2 * turn[i])
+
+    seeds = np.argwhere(np.triu(weight >= 0.5, 1) & (crowd[:, None] == 0) & (crowd[None, :] == 0))
+    order = np.argsort(-weight[seeds[:, 0], seeds[:, 1]], kind="stable") if len(seeds) else []
+    out, seen, used = [], set(), set()
+    for si in order:
+        i, j = (int(x) for x in seeds[si])
+        if (i, j) in used:
+            continue
+        path = [i, j]
+        in_path = np.zeros(p_n, bool)
+        in_path[path] = True
+        gains = [node[i], weight[i, j] + node[j]]
+        for _ in range(2):
+            while True:
+                c, g = step(path, in_path)
+                if c is None or g <= 0:
+                    break
+                path.append(c)
+                in_path[c] = True
+                gains.append(g)
+            path.reverse()
+            gains = gains[::-1]
+        score = float(sum(gains))
+        for a, b in zip(path[:-1], path[1:], strict=True):
+            used.add((min(a, b), max(a, b)))
+        key = tuple(sorted(path))
+        if key not in seen:
+            seen.add(key)
+            out.append((score, path))
+    out.sort(key=lambda c: -c[0])
     return out

@@ -12,14 +12,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from .autodetect import MIN_CONFIDENCE, detect_chain
+from .autodetect import MIN_CONFIDENCE, detect_chain, detect_moving_chain
 from .errors import TrackError
 from .init_phase import MIN_MARKERS, follow_average
+from .tracklets import build as build_tracklets
 
 #: Auto detection: a point "moves little" when it stays within this (m) of its window average.
 AUTO_STILL_M = 0.05
 #: ... refuse below this confidence (0..1, see autodetect.py for how it is made).
 AUTO_MIN_CONFIDENCE = MIN_CONFIDENCE
+#: Auto detection in the take's motion: each point followed along its fragment this long (s) before and
+#: after the frame (a rope at rest and a standing person look alike at one instant)
+MOTION_WINDOW_S = 2.0
+#: ... sampled at most this many frames in all
+MOTION_SAMPLES = 96
+#: ... a chain the motion shows is taken from this confidence (below it, the still detector judges the frame)
+AUTO_MOTION_MIN_CONFIDENCE = 0.9
+#: --init-frame auto: frames tried, spread over the take
+AUTO_FRAME_TRIES = 24
 
 
 def init_frame_index(session, init_frame: int) -> int:
@@ -97,15 +107,101 @@ def _by_box(session, box, k0: int) -> np.ndarray:
     return int(session.offsets[k0]) + np.flatnonzero(inside).astype(np.int64)
 
 
-def detect_rope(session, k0: int, res) -> tuple[np.ndarray, str]:
+def fragment_window(session, k0: int, tracklets=None, window_s: float = MOTION_WINDOW_S,
+                    samples: int = MOTION_SAMPLES):
+    """The points of frame index k0 followed along their fragments -> ((P,) point indices, (W, P, 3) metres
+    with NaN where a fragment is not there, row index of k0, the rows' rate in frames per second)."""
+    o0, o1 = int(session.offsets[k0]), int(session.offsets[k0 + 1])
+    idx = np.arange(o0, o1, dtype=np.int64)
+    if tracklets is None:
+        tracklets = build_tracklets(session, 20.0 / session.metres_per_unit / max(session.fps, 1.0))
+    half = max(1, int(round(window_s * session.fps)))
+    lo, hi = max(0, k0 - half), min(session.n_frames - 1, k0 + half)
+    stride = max(1, int(np.ceil((hi - lo + 1) / samples)))
+    frames = np.unique(np.concatenate([np.arange(k0, lo - 1, -stride)[::-1], np.arange(k0, hi + 1, stride)]))
+    w0 = int(np.searchsorted(frames, k0))
+    chains = [_linked_fragments(session, tracklets, int(t), lo, hi) for t in tracklets.point_tracklet[idx].tolist()]
+    traj = np.full((len(frames), len(idx), 3), np.nan)
+    for j, chain in enumerate(chains):
+        for t in chain:
+            a, b = max(lo, int(tracklets.first[t])), min(hi, int(tracklets.last[t]))
+            rows = np.flatnonzero((frames >= a) & (frames <= b))
+            if len(rows):
+                pi = tracklets.order[int(tracklets.start[t]) + frames[rows] - int(tracklets.first[t])]
+                traj[rows, j] = session.points[pi]
+    traj *= session.metres_per_unit
+    traj[w0] = session.points[idx] * session.metres_per_unit
+    return idx, traj, w0, session.fps / stride
+
+
+#: following a point past its fragment's end: the next fragment must start within this (s) ...
+LINK_GAP_S = 0.1
+#: ... within this (m) of where the marker was, + LINK_SPEED_M_S per second of gap; and be the only one there
+LINK_RADIUS_M = 0.03
+LINK_SPEED_M_S = 1.0
+
+
+def _linked_fragments(session, tracklets, t: int, lo: int, hi: int) -> list[int]:
+    """Fragment t and the fragments that continue it over frames lo..hi across short gaps (a marker hidden
+    for a moment comes back as a new fragment near where it was; taken only when it is the only candidate)."""
+    if not hasattr(tracklets, "_by_first"):
+        tracklets._by_first = np.argsort(tracklets.first, kind="stable")
+        tracklets._by_last = np.argsort(tracklets.last, kind="stable")
+    gap = max(1, int(round(LINK_GAP_S * session.fps)))
+    m = session.metres_per_unit
+
+    def pos(tt, at_end):
+        i = int(tracklets.start[tt]) + (int(tracklets.length[tt]) - 1 if at_end else 0)
+        return session.points[tracklets.order[i]].astype(np.float64) * m
+
+    out = [t]
+    for forward in (True, False):
+        cur, used = t, {t}
+        while True:
+            edge = int(tracklets.last[cur]) if forward else int(tracklets.first[cur])
+            if (forward and edge >= hi) or (not forward and edge <= lo):
+                break
+            if forward:
+                keys = tracklets.first[tracklets._by_first]
+                a, b = np.searchsorted(keys, edge + 1), np.searchsorted(keys, edge + gap, side="right")
+                cand = tracklets._by_first[a:b]
+            else:
+                keys = tracklets.last[tracklets._by_last]
+                a, b = np.searchsorted(keys, edge - gap), np.searchsorted(keys, edge - 1, side="right")
+                cand = tracklets._by_last[a:b]
+            cand = [int(c) for c in cand if int(c) not in used]
+            if not cand:
+                break
+            x = pos(cur, forward)
+            dist = np.array([np.linalg.norm(pos(c, not forward) - x) for c in cand])
+            dt = np.array([abs(int(tracklets.first[c] if forward else tracklets.last[c]) - edge) for c in cand])
+            near = dist <= LINK_RADIUS_M + LINK_SPEED_M_S * dt / session.fps
+            if np.count_nonzero(near) != 1:
+                break
+            cur = cand[int(np.flatnonzero(near)[0])]
+            used.add(cur)
+            out.append(cur)
+    return out
+
+
+def _names(session, point_indices) -> str:
+    if session.fragment_ids is None or not session.fragment_names:
+        return ", ".join(f"point {int(i)}" for i in point_indices)
+    out = []
+    for i in point_indices:
+        f = int(session.fragment_ids[i])
+        out.append(session.fragment_names[f] if f >= 0 else f"point {int(i)}")
+    return ", ".join(out)
+
+
+def detect_rope(session, k0: int, res, tracklets=None) -> tuple[np.ndarray, str]:
     """Find the rope at frame index k0 -> ((R,) sorted point indices, note with the confidence).
 
-    Candidates are the points of frame k0 that can be followed through the init
-    window (res.init_window frames) and stay within AUTO_STILL_M of their
-    average; among their averages `autodetect.detect_chain` finds the evenly
-    spaced chain (see that module for the score and the confidence).
-    Raises TrackError, saying what to do instead, when there are too few still
-    points, no chain, or the confidence is below AUTO_MIN_CONFIDENCE.
+    First in the take's motion (autodetect.detect_moving_chain: the frame's points followed along their
+    fragments MOTION_WINDOW_S before and after it; docs/tracker.md, "Auto-detect"). When nothing around the
+    frame moves, the still detector judges the frame's shape alone (autodetect.detect_chain, over the points
+    that stay within AUTO_STILL_M through the init window). Raises TrackError saying what it saw (the best
+    chain's markers and why it is not a rope) and what to do instead.
     """
     frame_no = int(session.frame_numbers[k0])
     o0, o1 = int(session.offsets[k0]), int(session.offsets[k0 + 1])
@@ -113,6 +209,40 @@ def detect_rope(session, k0: int, res) -> tuple[np.ndarray, str]:
     if len(all_idx) < MIN_MARKERS:
         raise TrackError(f"automatic detection: frame {frame_no} has only {len(all_idx)} points: "
                          f"{_WHAT_TO_DO}")
+    det = motion_detection(session, k0, tracklets)
+    if det is not None and det.moved and det.confidence >= AUTO_MOTION_MIN_CONFIDENCE:
+        return np.sort(all_idx[det.path]), _motion_note(det, frame_no)
+    # not shown by the motion: the frame's shape alone, as strictly as before (the refusal says both)
+    return _detect_still(session, k0, res, all_idx, det)
+
+
+def motion_detection(session, k0: int, tracklets=None):
+    """autodetect.detect_moving_chain on the points of frame index k0 (or None: no chain of 3)."""
+    _idx, traj, w0, rate = fragment_window(session, k0, tracklets)
+    return detect_moving_chain(traj, w0, rate)
+
+
+def _note(det, frame_no: int, terms: str) -> str:
+    """The detection's note: markers, spacing, confidence and its terms (`terms` adds to them), remarks."""
+    note = (f"auto: {len(det.path)} rope markers at frame {frame_no}, spacing {det.spacing_m:.3f} m, "
+            f"confidence {det.confidence:.2f} (markers {det.markers_term:.2f}, regularity {det.regularity:.2f}, "
+            f"uniqueness {det.uniqueness:.2f}{terms})")
+    if det.remarks:
+        note += "; " + "; ".join(det.remarks)
+    return note
+
+
+def _motion_note(det, frame_no: int) -> str:
+    return _note(det, frame_no, f", motion {det.motion_term:.2f}: {det.n_bending} of {det.n_moving} moving bends "
+                                f"change, {det.n_rigid} keep their shape; refused below {AUTO_MOTION_MIN_CONFIDENCE}")
+
+
+def _detect_still(session, k0, res, all_idx, motion_det):
+    frame_no = int(session.frame_numbers[k0])
+    saw = ""
+    if motion_det is not None:
+        saw = (f" (the best chain, {_names(session, all_idx[motion_det.path])}, is not surely a rope: "
+               f"{motion_det.why_not()})")
     idx, pos = follow_average(session, all_idx, k0, res.init_window, res.units(res.gamma_m))
     seen = (idx >= 0).sum(axis=0)
     avg = pos.mean(axis=0)
@@ -122,20 +252,91 @@ def detect_rope(session, k0: int, res) -> tuple[np.ndarray, str]:
     if len(cand) < MIN_MARKERS:
         raise TrackError(f"automatic detection found no still chain of points at frame {frame_no} (only "
                          f"{len(cand)} of {len(all_idx)} points stay within {AUTO_STILL_M * 100:.0f} cm over the "
-                         f"{res.init_window}-frame init window): choose an init frame where the rope hangs or lies "
-                         f"still, or {_WHAT_TO_DO}")
+                         f"{res.init_window}-frame init window){saw}: choose an init frame where the rope hangs or "
+                         f"lies still, or {_WHAT_TO_DO}")
     det = detect_chain(avg[cand] * session.metres_per_unit, session.up_index)
     if det is None:
-        raise TrackError(f"automatic detection found no evenly spaced chain of still points at frame {frame_no}: "
-                         f"{_WHAT_TO_DO}")
-    note = (f"auto: {len(det.path)} rope markers at frame {frame_no}, spacing {det.spacing_m:.3f} m, "
-            f"confidence {det.confidence:.2f} (markers {det.markers_term:.2f}, regularity {det.regularity:.2f}, "
-            f"uniqueness {det.uniqueness:.2f}; refused below {AUTO_MIN_CONFIDENCE})")
-    if det.remarks:
-        note += "; " + "; ".join(det.remarks)
+        raise TrackError(f"automatic detection found no evenly spaced chain of still points at frame {frame_no}"
+                         f"{saw}: {_WHAT_TO_DO}")
+    note = _note(det, frame_no, f"; refused below {AUTO_MIN_CONFIDENCE}; nothing moves around this frame, judged "
+                                f"on its shape alone")
     if det.confidence < AUTO_MIN_CONFIDENCE:
-        raise TrackError(f"automatic detection is unsure at frame {frame_no} ({note}): {_WHAT_TO_DO}")
+        raise TrackError(f"automatic detection is unsure at frame {frame_no}: the best chain "
+                         f"({_names(session, all_idx[cand[det.path]])}) is not surely a rope ({note}){saw}: "
+                         f"{_WHAT_TO_DO}")
     return np.sort(all_idx[cand[det.path]]), note
+
+
+def auto_init_frame(session, params=None) -> tuple[int, str]:
+    """`--init-frame auto`: the frame number where the rope auto-detection finds is stillest with every one
+    of its markers seen -> (frame number, note saying which and why). Raises TrackError when no tried frame
+    shows a rope."""
+    from .api import TrackParams
+    from .params import resolve
+
+    params = params or TrackParams()
+    if session.n_frames == 0:
+        raise TrackError("the session has no frames to track")
+    jump = 20.0 / session.metres_per_unit / max(session.fps, 1.0)
+    tracklets = build_tracklets(session, jump)
+    res = resolve(params, session.fps, session.metres_per_unit, session.n_frames)
+    win = res.init_window
+    tries = np.unique(np.linspace(0, max(0, session.n_frames - win), AUTO_FRAME_TRIES).round().astype(int))
+    found, best_refusal = [], None
+    for k in tries.tolist():
+        o0 = int(session.offsets[k])
+        det = motion_detection(session, k, tracklets)
+        if det is None:
+            continue
+        if det.confidence < AUTO_MOTION_MIN_CONFIDENCE or not det.moved:
+            if best_refusal is None or det.confidence > best_refusal[1].confidence:
+                best_refusal = (k, det, o0)
+            continue
+        found.append((k, det, o0))
+    if not found:
+        if best_refusal is None:
+            raise TrackError(f"automatic detection found no chain of points in {len(tries)} frames tried across the "
+                             f"take: {_WHAT_TO_DO}, at a frame where the rope hangs still")
+        k, det, o0 = best_refusal
+        at = int(session.frame_numbers[k])
+        raise TrackError(f"automatic detection found no rope in {len(tries)} frames tried across the take: the best "
+                         f"chain, at frame {at} ({_names(session, o0 + np.asarray(det.path))}), is not surely a rope: "
+                         f"{det.why_not()} (confidence {det.confidence:.2f}): {_WHAT_TO_DO}, at a frame where the "
+                         f"rope hangs still")
+    n_rope = max(len(d.path) for _k, d, _o in found)
+    # the rope's markers: the fragments of the chains found; every one seen = a chain of all of them
+    best = None
+    for k, det, o0 in found:
+        if len(det.path) < n_rope:
+            continue
+        speed = _chain_speed(session, tracklets, o0 + np.asarray(det.path), k, win)
+        if best is None or speed < best[0]:
+            best = (speed, k, det)
+    speed, k, det = best
+    frame_no = int(session.frame_numbers[k])
+    complete = sum(1 for _k, d, _o in found if len(d.path) >= n_rope)
+    note = (f"init frame auto: frame {frame_no}, where the rope found ({n_rope} markers, every one seen) is "
+            f"stillest: its markers move {speed * 100:.1f} cm/s on average over the {win}-frame init window "
+            f"(a rope was found at {len(found)} of {len(tries)} frames tried, all of it at {complete}; "
+            f"confidence there {det.confidence:.2f})")
+    return frame_no, note
+
+
+def _chain_speed(session, tracklets, point_indices, k0: int, window: int) -> float:
+    """Mean speed (m/s) of the points over frames k0 .. k0 + window - 1 along their fragments (a marker whose
+    fragment ends in the window counts as fast: it is not seen through the window)."""
+    t = tracklets.point_tracklet[point_indices]
+    speeds = []
+    for tt in t.tolist():
+        a = max(k0, int(tracklets.first[tt]))
+        b = min(k0 + window - 1, int(tracklets.last[tt]))
+        if b - a < window - 1:
+            speeds.append(10.0)
+            continue
+        s0 = int(tracklets.start[tt]) + a - int(tracklets.first[tt])
+        pts = session.points[tracklets.order[s0:s0 + b - a + 1]].astype(np.float64) * session.metres_per_unit
+        speeds.append(float(np.linalg.norm(np.diff(pts, axis=0), axis=1).mean() * session.fps))
+    return float(np.mean(speeds))
 
 
 _WHAT_TO_DO = ("select the rope's markers yourself (--select-ids NAME ... or --select-box X0 Y0 Z0 X1 Y1 Z1; in "
