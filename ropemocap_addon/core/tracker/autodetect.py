@@ -63,13 +63,6 @@ EXTRA_PENALTY = 0.3
 #: a rope at rest bends sharply only where something supports it: a bent chord needs one of its markers
 #: within this height (m) of the floor (the lowest still point); mid-air, an idle rope hangs smoothly
 FLOOR_BAND_M = 0.1
-#: while either moves, rope neighbours' distance changes by at most this share of its largest
-LINK_CHANGE = 0.2
-#: rope neighbours move together: over the frames both are seen, the one that moves less moves at least
-#: this share of what the other does (a still body marker beside a swinging rope does not)
-MOVE_TOGETHER = 0.3
-#: score won per bending triple in a chain (the rope bends as it moves; what does not move shows nothing)
-BEND_BONUS = 0.5
 #: consecutive chords turn by less than this (radians) on the floor (FLOOR_BAND_M): a rope bends, a walk
 #: through a body zigzags
 MAX_TURN = np.radians(110.0)
