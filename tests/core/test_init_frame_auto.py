@@ -66,13 +66,25 @@ def test_the_swinging_rope_is_found_and_the_rigid_cluster_is_not():
 
 def test_init_frame_auto_is_a_still_frame_with_every_rope_marker():
     session, rope, _body = swinging_rope_and_rigid_body()
-    frame, note = auto_init_frame(session)
+    frame, note, points = auto_init_frame(session)
     k = session.frame_index(frame)
     assert k < IDLE_S * FPS  # in the idle stretch, where the rope hangs still
     assert f"frame {frame}" in note and "stillest" in note and f"{len(rope)} markers" in note
-    res = resolve(TrackParams(), session.fps, session.metres_per_unit, session.n_frames - k)
-    idx, _ = detect_rope(session, k, res)
-    assert picked_names(session, idx) == sorted(rope)
+    # the rope found in the motion, at that frame: every rope marker, no other
+    assert np.all((points >= session.offsets[k]) & (points < session.offsets[k + 1]))
+    assert picked_names(session, points) == sorted(rope)
+
+
+def test_track_command_with_init_frame_auto_notes_the_frame(tmp_path):
+    session, rope, _body = swinging_rope_and_rigid_body()
+    take = tmp_path / "take.csv"
+    formats.write(session, take)
+    parser = argparse.ArgumentParser()
+    track_cmd.add_arguments(parser)
+    args = parser.parse_args([str(take), "--out", str(tmp_path / "out"), "--init-frame", "auto", "--select-auto"])
+    assert track_cmd.run(args) == 0
+    report = (tmp_path / "out" / "report.json").read_text()
+    assert "init frame auto: frame" in report and f'"traces": {len(rope)}' in report
 
 
 def test_a_rigid_cluster_alone_is_refused_naming_what_it_saw():

@@ -69,14 +69,16 @@ def _init_frame_arg(text: str):
         raise argparse.ArgumentTypeError(f"expected a frame number or 'auto', got {text!r}") from None
 
 
-def resolve_init_frame(args, session, params=None) -> tuple[int, str | None]:
-    """The init frame number: as given, or for `--init-frame auto` the one the rope detection chooses
-    (selection.auto_init_frame) -> (frame number, the note saying which and why, or None)."""
+def resolve_init_frame(args, session, selection: RopeSelection, params=None):
+    """The init frame number and selection: as given, or for `--init-frame auto` the frame the rope detection
+    chooses and the rope's points there (selection.auto_init_frame) -> (frame number, RopeSelection, the note
+    saying which frame and why, or None)."""
     if args.init_frame != "auto":
-        return int(args.init_frame), None
+        return int(args.init_frame), selection, None
     from ..tracker.selection import auto_init_frame
 
-    return auto_init_frame(session, params)
+    frame, note, points = auto_init_frame(session, params)
+    return frame, RopeSelection(kind="points", point_indices=points), note
 
 
 def selection_from_args(args, session=None) -> tuple[RopeSelection, int]:
@@ -108,7 +110,8 @@ def selection_from_args(args, session=None) -> tuple[RopeSelection, int]:
     if args.init_frame == "auto":
         if session is None:
             return sel, "auto"
-        return sel, resolve_init_frame(args, session)[0]
+        frame, sel, _note = resolve_init_frame(args, session, sel)
+        return sel, frame
     if session is not None:
         check_rope_size(sel, int(args.init_frame), session)
     return sel, int(args.init_frame)
@@ -166,7 +169,7 @@ def run(args) -> int:
     check_out_dir(args.out)  # before the long work, not after it
     session = formats.read(args.session)
     try:
-        init_frame, frame_note = resolve_init_frame(args, session, params)
+        init_frame, selection, frame_note = resolve_init_frame(args, session, selection, params)
         check_rope_size(selection, init_frame, session)
         result = track(session, selection, init_frame, params)
     except TrackError as exc:  # the tracker's messages are about this take: name its file

@@ -267,10 +267,10 @@ def _detect_still(session, k0, res, all_idx, motion_det):
     return np.sort(all_idx[cand[det.path]]), note
 
 
-def auto_init_frame(session, params=None) -> tuple[int, str]:
-    """`--init-frame auto`: the frame number where the rope auto-detection finds is stillest with every one
-    of its markers seen -> (frame number, note saying which and why). Raises TrackError when no tried frame
-    shows a rope."""
+def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
+    """`--init-frame auto`: the rope found in the take's motion, at the frame where it is stillest with every
+    one of its markers seen -> (frame number, note saying which and why, (R,) the rope's point indices at
+    that frame). Raises TrackError (saying what it saw and what to do) when no tried frame shows a rope."""
     from .api import TrackParams
     from .params import resolve
 
@@ -304,37 +304,35 @@ def auto_init_frame(session, params=None) -> tuple[int, str]:
                          f"{det.why_not()} (confidence {det.confidence:.2f}): {_WHAT_TO_DO}, at a frame where the "
                          f"rope hangs still")
     n_rope = max(len(d.path) for _k, d, _o in found)
-    # the rope's markers: the fragments of the chains found; every one seen = a chain of all of them
+    # the rope's markers are the fragments of a chain of all of them; while every one of those fragments
+    # lasts, every marker is seen: the frame there whose init window moves least is the stillest
     best = None
     for k, det, o0 in found:
         if len(det.path) < n_rope:
             continue
-        speed = _chain_speed(session, tracklets, o0 + np.asarray(det.path), k, win)
-        if best is None or speed < best[0]:
-            best = (speed, k, det)
-    speed, k, det = best
-    frame_no = int(session.frame_numbers[k])
+        frags = tracklets.point_tracklet[o0 + np.asarray(det.path)]
+        lo, hi = int(tracklets.first[frags].max()), int(tracklets.last[frags].min()) - win + 1
+        for c in sorted(set(range(lo, hi + 1, max(1, win // 2))) | {min(max(k, lo), max(lo, hi))}):
+            speed = _fragments_speed(session, tracklets, frags, c, win)
+            if best is None or speed < best[0]:
+                best = (speed, c, k, det, frags)
+    speed, c, k, det, frags = best
+    frame_no = int(session.frame_numbers[c])
+    points = tracklets.order[tracklets.start[frags] + (c - tracklets.first[frags])].astype(np.int64)
     complete = sum(1 for _k, d, _o in found if len(d.path) >= n_rope)
     note = (f"init frame auto: frame {frame_no}, where the rope found ({n_rope} markers, every one seen) is "
             f"stillest: its markers move {speed * 100:.1f} cm/s on average over the {win}-frame init window "
-            f"(a rope was found at {len(found)} of {len(tries)} frames tried, all of it at {complete}; "
-            f"confidence there {det.confidence:.2f})")
-    return frame_no, note
+            f"(the rope was found in the take's motion at {len(found)} of {len(tries)} frames tried, all of it at "
+            f"{complete}; these markers at frame {int(session.frame_numbers[k])}, confidence {det.confidence:.2f})")
+    return frame_no, note, np.sort(points)
 
 
-def _chain_speed(session, tracklets, point_indices, k0: int, window: int) -> float:
-    """Mean speed (m/s) of the points over frames k0 .. k0 + window - 1 along their fragments (a marker whose
-    fragment ends in the window counts as fast: it is not seen through the window)."""
-    t = tracklets.point_tracklet[point_indices]
+def _fragments_speed(session, tracklets, frags, k0: int, window: int) -> float:
+    """Mean speed (m/s) of fragments `frags` over frames k0 .. k0 + window - 1 (each alive through them)."""
     speeds = []
-    for tt in t.tolist():
-        a = max(k0, int(tracklets.first[tt]))
-        b = min(k0 + window - 1, int(tracklets.last[tt]))
-        if b - a < window - 1:
-            speeds.append(10.0)
-            continue
-        s0 = int(tracklets.start[tt]) + a - int(tracklets.first[tt])
-        pts = session.points[tracklets.order[s0:s0 + b - a + 1]].astype(np.float64) * session.metres_per_unit
+    for tt in frags.tolist():
+        s0 = int(tracklets.start[tt]) + k0 - int(tracklets.first[tt])
+        pts = session.points[tracklets.order[s0:s0 + window]].astype(np.float64) * session.metres_per_unit
         speeds.append(float(np.linalg.norm(np.diff(pts, axis=0), axis=1).mean() * session.fps))
     return float(np.mean(speeds))
 
