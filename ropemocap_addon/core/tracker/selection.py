@@ -311,12 +311,13 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
         if len(det.path) < n_rope:
             continue
         frags = tracklets.point_tracklet[o0 + np.asarray(det.path)]
-        lo, hi = int(tracklets.first[frags].max()), int(tracklets.last[frags].min()) - win + 1
-        for c in sorted(set(range(lo, hi + 1, max(1, win // 2))) | {min(max(k, lo), max(lo, hi))}):
-            speed = _fragments_speed(session, tracklets, frags, c, win)
-            if best is None or speed < best[0]:
-                best = (speed, c, k, det, frags)
-    speed, c, k, det, frags = best
+        lo, last = int(tracklets.first[frags].max()), int(tracklets.last[frags].min())
+        span = min(win, last - lo + 1)  # all of them seen together over this many frames (k among them)
+        for c in sorted(set(range(lo, last - span + 2, max(1, span // 2))) | {min(k, last - span + 1)}):
+            speed = _fragments_speed(session, tracklets, frags, c, span)
+            if best is None or (span, -speed) > (best[5], -best[0]):
+                best = (speed, c, k, det, frags, span)
+    speed, c, k, det, frags, _span = best
     frame_no = int(session.frame_numbers[c])
     points = tracklets.order[tracklets.start[frags] + (c - tracklets.first[frags])].astype(np.int64)
     complete = sum(1 for _k, d, _o in found if len(d.path) >= n_rope)
@@ -329,6 +330,8 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
 
 def _fragments_speed(session, tracklets, frags, k0: int, window: int) -> float:
     """Mean speed (m/s) of fragments `frags` over frames k0 .. k0 + window - 1 (each alive through them)."""
+    if window < 2:
+        return 0.0
     speeds = []
     for tt in frags.tolist():
         s0 = int(tracklets.start[tt]) + k0 - int(tracklets.first[tt])
