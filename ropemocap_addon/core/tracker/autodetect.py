@@ -493,7 +493,8 @@ def _judge(path, st) -> MotionDetection:
     moved = n_mov >= max(2, MOVED_SHARE * (len(path) - 2))
     if moved and n_mov:
         motion_term = min(1.0, (n_bend / n_mov) / BEND_SHARE_FULL) * (1.0 - n_rigid / n_mov)
-        markers_term = min(1.0, (len(path) - 3) / (MOTION_FULL_MARKERS - 3))
+        # only the markers whose motion was seen count (n_mov triples span n_mov + 2 markers)
+        markers_term = min(1.0, (n_mov - 1) / (MOTION_FULL_MARKERS - 3))
     else:  # no motion seen: one frame's shape only, judged as strictly as the still detector judges it
         motion_term = 1.0
         markers_term = min(1.0, (len(path) - 3) / (FULL_MARKERS - 3))
