@@ -472,7 +472,8 @@ def _judge(path, st) -> MotionDetection:
                 cur = [i, i, 1]
                 runs.append(cur)
         a, b, _n = max(runs, key=lambda r: r[2])
-        path = path[a:b + 1]
+        if b - a >= 2:  # (scattered moving points form no run: the chain stays whole, and shows little motion)
+            path = path[a:b + 1]
     # an end in a body's rigid cluster is the hand holding the rope (or a body chain): it is cut off
     cluster = st["cluster"]
     while len(path) > 3 and cluster[path[-1]]:
