@@ -241,8 +241,8 @@ def _detect_still(session, k0, res, all_idx, motion_det):
     frame_no = int(session.frame_numbers[k0])
     saw = ""
     if motion_det is not None:
-        saw = (f" (the best chain, {_names(session, all_idx[motion_det.path])}, is not surely a rope: "
-               f"{motion_det.why_not()})")
+        saw = (f" (in the take's motion around this frame, the best chain, "
+               f"{_names(session, all_idx[motion_det.path])}, is not surely a rope either: {motion_det.why_not()})")
     idx, pos = follow_average(session, all_idx, k0, res.init_window, res.units(res.gamma_m))
     seen = (idx >= 0).sum(axis=0)
     avg = pos.mean(axis=0)
@@ -296,13 +296,12 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
     if not found:
         if best_refusal is None:
             raise TrackError(f"automatic detection found no chain of points in {len(tries)} frames tried across the "
-                             f"take: {_WHAT_TO_DO}, at a frame where the rope hangs still")
+                             f"take: {_WHAT_TO_DO}")
         k, det, o0 = best_refusal
         at = int(session.frame_numbers[k])
         raise TrackError(f"automatic detection found no rope in {len(tries)} frames tried across the take: the best "
                          f"chain, at frame {at} ({_names(session, o0 + np.asarray(det.path))}), is not surely a rope: "
-                         f"{det.why_not()} (confidence {det.confidence:.2f}): {_WHAT_TO_DO}, at a frame where the "
-                         f"rope hangs still")
+                         f"{det.why_not()} (confidence {det.confidence:.2f}): {_WHAT_TO_DO}")
     n_rope = max(len(d.path) for _k, d, _o in found)
     # the rope's markers are the fragments of a chain of all of them; while every one of those fragments
     # lasts, every marker is seen: the frame there whose init window moves least is the stillest
@@ -340,5 +339,5 @@ def _fragments_speed(session, tracklets, frags, k0: int, window: int) -> float:
     return float(np.mean(speeds))
 
 
-_WHAT_TO_DO = ("select the rope's markers yourself (--select-ids NAME ... or --select-box X0 Y0 Z0 X1 Y1 Z1; in "
-               "Blender pick them and use Set Rope Markers from Selection)")
+_WHAT_TO_DO = ("select the rope's markers yourself, at a frame where the rope hangs still (--select-ids NAME ... or "
+               "--select-box X0 Y0 Z0 X1 Y1 Z1; in Blender lasso them and use Set Rope Markers from Selection)")
