@@ -433,7 +433,10 @@ def scenario_addon():
     traces = [ob for ob in bpy.data.objects if role(ob) == "rope_trace" and ob.get("ropemocap_take") == take]
     curves = [ob for ob in bpy.data.objects if role(ob) == "rope_curve" and ob.get("ropemocap_take") == take]
     check("rope trace empties exist", len(traces) >= 3, len(traces))
-    check("one rope curve exists", len(curves) == 1 and curves[0].type == "CURVE", [c.name for c in curves])
+    # the rope is a mesh of knots on hooks that the "Rope Mocap Rope" Geometry Nodes modifier draws as a tube
+    check("one rope object exists, drawn by its Geometry Nodes",
+          len(curves) == 1 and curves[0].type == "MESH" and any(m.type == "NODES" for m in curves[0].modifiers),
+          [(c.name, c.type, [m.type for m in c.modifiers]) for c in curves])
     if not curves:
         return
     moving = min(scene.frame_end, idle + int(round(0.75 * scene.render.fps)) + 30)
