@@ -102,13 +102,7 @@ def initialise(session, init_points: np.ndarray, k0: int, res, tracklets=None) -
             f"pick a frame where the rope hangs still, or raise --max-temp-markers / --gamma")
     idx, pos, init_points = idx[:, keep], pos[:, keep], init_points[keep]
     average = pos.mean(axis=0)
-    order = chain_order(average)
-    if tracklets is not None:
-        later = _extended_positions(session, tracklets, init_points, k0, res, average, order)
-        if later is not None:
-            order = chain_order(later)
-            notes.append("init: rope order taken at a later frame where the rope is more stretched out")
-    order = orient_high_end_first(order, average, session.up_index, END_TIE_M / session.metres_per_unit)
+    order = rope_order(session, tracklets, init_points, k0, res, average, notes)
     idx, pos, init_points, average = idx[:, order], pos[:, order], init_points[order], average[order]
     rest = _rest_from_window(idx, pos, average, notes, session.metres_per_unit, BENT_FRACTION)
     return InitResult(init_points, idx, pos, average, rest, notes)
@@ -135,18 +129,26 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
         frames[:, None], tracklets.last[t][None, :]) - tracklets.first[t][None, :]], -1).astype(np.int64)
     pos = np.where(alive[:, :, None], session.points[np.maximum(idx, 0)].astype(np.float64), pts0[None])
     notes = []
-    order = chain_order(pts0)
-    later = _extended_positions(session, tracklets, init_points, k0, res, pts0, order)
-    if later is not None:
-        order = chain_order(later)
-        notes.append("init: rope order taken at a later frame where the rope is more stretched out")
-    order = orient_high_end_first(order, pts0, session.up_index, END_TIE_M / session.metres_per_unit)
+    order = rope_order(session, tracklets, init_points, k0, res, pts0, notes)
     idx, pos, init_points, pts0 = idx[:, order], pos[:, order], init_points[order], pts0[order]
     # the chords as seen: a marker taped off its even place gives a short chord that is no bend, so no
     # chord is raised to the median here; a rope bent at the init frame is measured longer by the
     # tracking that follows (methods: the labelling is redone with the spacing it saw)
     rest = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit, bent_fraction=None)
     return InitResult(init_points, idx, pos, pos.mean(axis=0), rest, notes)
+
+
+def rope_order(session, tracklets, init_points, k0: int, res, positions: np.ndarray, notes: list) -> np.ndarray:
+    """(R,) the traces' order along the rope, trace 0 first: the chain order of `positions` (R, 3), unless
+    the points' fragments (`tracklets`, may be None) reach a frame within EXTENDED_SECONDS where the rope is
+    clearly more stretched out (then the order there; a note says so); trace 0 the higher end."""
+    order = chain_order(positions)
+    if tracklets is not None:
+        later = _extended_positions(session, tracklets, init_points, k0, res, positions, order)
+        if later is not None:
+            order = chain_order(later)
+            notes.append("init: rope order taken at a later frame where the rope is more stretched out")
+    return orient_high_end_first(order, positions, session.up_index, END_TIE_M / session.metres_per_unit)
 
 
 def _rest_from_window(idx, pos, average, notes, metres_per_unit, bent_fraction=0.1):
