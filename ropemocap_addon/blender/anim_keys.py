@@ -181,9 +181,23 @@ def key_vector(id_block, data_path, frames, vectors, interpolation: str = "LINEA
             for c in range(vectors.shape[1])]
 
 
+def bake(fcurves, first: int, last: int):
+    """Turn the keys of `fcurves` into baked samples, one per frame first..last (FCurve.convert_to_samples).
+
+    A key is a 72-byte Bezier triple, a sample 16 bytes, and Blender's depsgraph (and its file writer)
+    copies every action it evaluates: a ten-minute take keyed at every frame is gigabytes, baked a fifth
+    of that. Baked curves play the same (linear between frames); to edit one in the Graph Editor, Channel
+    ▸ Keys ▸ Unbake Curve (Convert to Keyframes) gives the keys back.
+    """
+    for fc in fcurves:
+        fc.convert_to_samples(int(first), int(last) + 1)  # [start, end): one sample per frame, last included
+
+
 def read_keys(fcurve):
-    """(K,) frames and (K,) values of `fcurve`'s keys, float32 (for tests and caches)."""
-    k = len(fcurve.keyframe_points)
+    """(K,) frames and (K,) values of `fcurve`'s keys (or of its baked samples), float32."""
+    points = fcurve.keyframe_points if len(fcurve.keyframe_points) or not len(fcurve.sampled_points) else \
+        fcurve.sampled_points
+    k = len(points)
     co = np.empty(2 * k, dtype=np.float32)
-    fcurve.keyframe_points.foreach_get("co", co)
+    points.foreach_get("co", co)
     return co[0::2].copy(), co[1::2].copy()

@@ -198,7 +198,7 @@ def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
 
     out_blend = Path(out_blend).resolve()
     out_blend.parent.mkdir(parents=True, exist_ok=True)
-    context.scene.frame_set(context.scene.frame_start)
+    context.scene.frame_current = context.scene.frame_start  # (no frame_set: nothing needs evaluating to save)
     bpy.ops.wm.save_as_mainfile(filepath=str(out_blend), check_existing=False)
     summary.blend = str(out_blend)
     if args.preview:

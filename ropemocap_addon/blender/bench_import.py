@@ -11,18 +11,31 @@ Builds a take in memory (a random walk of `--markers` markers at `--fps` for
   (best of 3) and with `keyframe_insert` per frame and channel (what a naive
   script does), and their ratio, in wall and in this process's CPU seconds;
 * the saved .blend's size;
-* playback rate: frames/s of `scene.frame_set` over `--play-frames` frames.
+* playback rate: frames/s of `scene.frame_set` over `--play-frames` frames, for
+  each mode and for what the import does by default (Marker Empties: Automatic);
+* the peak memory of ``build`` (import, track, rope, character, save) of a
+  synthesized `--build-minutes` jump-rope take, in a child process, without and
+  (``--build-skeleton``) with its solved skeleton recombined.
 
-It prints numbers and asserts nothing. bpy is imported inside run() only.
+Beside each number it prints what issue 17 measured before it was worked on
+(TODAY), on this kind of machine. It prints numbers and asserts nothing. bpy is
+imported inside run() only.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+
+#: issue 17's measurements (2026-12-17) before it was worked on: a 10-minute 120 Hz take
+TODAY = {"one empty per fragment": "5.5 frames/s", "reused empties": "1,675 frames/s",
+         "build": "3.0 GB peak"}
 
 
 def add_arguments(parser):
@@ -36,6 +49,10 @@ def add_arguments(parser):
     parser.add_argument("--play-frames", type=int, default=120, help="frames stepped to time playback (default 120)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-save", action="store_true", help="skip saving the .blend (size not measured)")
+    parser.add_argument("--build-minutes", type=float, default=10.0,
+                        help="length of the jump-rope take whose `build` memory is measured (0: skip; default 10)")
+    parser.add_argument("--build-skeleton", action="store_true",
+                        help="also measure `build` with the take's solved skeleton recombined")
 
 
 def make_take(minutes=10.0, fps=120.0, markers=60, fragment_seconds=5.0, seed=0):
@@ -163,6 +180,8 @@ def run(args):
           f"[{c_insert_slice / c_bulk_slice:.1f} x in CPU time] (target >= 50 x)")
 
     # --- the whole take, one empty per fragment and with reused empties ------------------------
+    default_reuse = n_frag > import_session.AUTO_REUSE_FRAGMENTS
+    playback = {}
     for reuse in (False, True):
         label = "reused empties" if reuse else "one empty per fragment"
         bpy.ops.wm.read_homefile(use_empty=True)
@@ -178,8 +197,9 @@ def run(args):
         print(f"  first evaluation after import (depsgraph build): {t_first:.2f} s [{cpu['last']:.2f}]")
         _, t_play = clock(lambda scene=scene, start=start, n_play=n_play:
                           [scene.frame_set(start + i) for i in range(1, n_play + 1)])
+        playback[reuse] = n_play / t_play
         print(f"  playback: {n_play / t_play:.1f} frames/s [{n_play / max(cpu['last'], 1e-9):.1f} per CPU s] of "
-              f"scene.frame_set over {n_play} frames (take fps {args.fps:g})")
+              f"scene.frame_set over {n_play} frames (take fps {args.fps:g}; before issue 17: {TODAY[label]})")
         if not args.no_save:
             with tempfile.TemporaryDirectory() as tmp:
                 path = os.path.join(tmp, "bench_import.blend")
@@ -193,5 +213,49 @@ def run(args):
                       f"opened in {t_load:.1f} s); {zsize / 1e6:.0f} MB compressed (saved in {t_zsave:.1f} s)")
     print(f"keyframe_insert for the whole take at the slice's per-key rate: about "
           f"{t_insert_slice / keys_slice * session.n_points * 3 / 60:.0f} min")
+    print(f"import default (Marker Empties: Automatic, reuse above {import_session.AUTO_REUSE_FRAGMENTS} fragments): "
+          f"{'reused empties' if default_reuse else 'one empty per fragment'} for these {n_frag} fragments, "
+          f"playback {playback[default_reuse]:.1f} frames/s (target >= 24)")
     bpy.ops.wm.read_homefile(use_empty=True)  # free the big scene before the process exits
+    if args.build_minutes > 0:
+        for skeleton in (False, True) if args.build_skeleton else (False,):
+            peak, seconds = build_peak(args.build_minutes, args.fps, skeleton)
+            print(f"build of a {args.build_minutes:g}-minute jump-rope take{' with its skeleton' if skeleton else ''}: "
+                  f"peak {peak / 1e9:.2f} GB resident in {seconds:.0f} s (target < 1.5 GB; before issue 17: "
+                  f"{TODAY['build']})")
     return 0
+
+
+def build_peak(minutes, fps, skeleton: bool):
+    """(peak resident bytes, seconds) of `build` of a synthesized jump-rope take in a child process.
+
+    The take is made once and kept in ~/.cache/ropemocap/bench (synthesis of ten minutes takes about two).
+    """
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "ropemocap" / "bench"
+    cache.mkdir(parents=True, exist_ok=True)
+    take = cache / f"jump_rope_{minutes:g}min_{fps:g}fps.csv"
+    package = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(package.parent)] + [os.environ.get("PYTHONPATH", "")]))
+    if not take.exists():
+        subprocess.run([sys.executable, "-m", package.name, "synth", "jump_rope", str(take), "--seconds",
+                        str(minutes * 60), "--fps", str(fps)], check=True, env=env, capture_output=True)
+    # the child reports its own peak (VmHWM): a forked child's getrusage maxrss would count this process's
+    run_build = ("import runpy, sys\n"
+                 "try:\n"
+                 f"    sys.argv = ['{package.name}'] + sys.argv[1:]\n"
+                 f"    runpy.run_module('{package.name}', run_name='__main__')\n"
+                 "finally:\n"
+                 "    print('peak', [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0],"
+                 " file=sys.stderr)\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        command = [sys.executable, "-c", run_build, "build", str(take), "--select-auto", "--init-frame", "60",
+                   "--out", str(Path(tmp) / "take.blend")]
+        if skeleton:
+            command += ["--skeleton", str(take.with_suffix(".bvh"))]
+        started = time.perf_counter()
+        proc = subprocess.run(command, env=env, capture_output=True, text=True)
+        seconds = time.perf_counter() - started
+    peaks = [line.split()[1] for line in proc.stderr.splitlines() if line.startswith("peak ")]
+    if proc.returncode != 0 or not peaks:
+        raise RuntimeError(f"build of {take} failed (exit code {proc.returncode}): {proc.stderr[-500:]}")
+    return int(peaks[-1]) * 1024, seconds  # VmHWM is in kB

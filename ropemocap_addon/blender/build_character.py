@@ -39,6 +39,6 @@ def build(context, take, session: Session, result: TrackResult, options: dict, *
     for c, idx in groups:
         ob = empties.animated_empty(character_name(take.name, c), coll, frame_of_point[idx], located[idx], frames,
                                     display_type="PLAIN_AXES", size=display_size, role="character_marker",
-                                    take_collection=take)
+                                    take_collection=take, bake=empties.should_bake(session.n_frames))
         ob["ropemocap_trajectory"] = c
     return coll, len(groups), int(np.count_nonzero(track == -1))

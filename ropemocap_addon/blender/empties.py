@@ -14,6 +14,14 @@ import numpy as np
 
 from . import anim_keys, tags
 
+#: takes longer than this many frames (about 3 minutes at 120 Hz) keep their marker empties' motion as
+#: baked samples, not keys (anim_keys.bake: a fifth of the memory, twice over, for the same playback)
+BAKE_ABOVE_FRAMES = 20000
+
+
+def should_bake(n_frames: int) -> bool:
+    return int(n_frames) > BAKE_ABOVE_FRAMES
+
 
 def group_by_trajectory(trajectory_ids, frame_index):
     """Split points by trajectory.
@@ -73,7 +81,7 @@ def visibility_keys(frame_index, scene_frames):
 
 
 def animated_empty(name, collection, frame_index, locations, scene_frames, *, display_type="SPHERE",
-                   size=0.02, role="marker", take_collection=None, current_frame=None):
+                   size=0.02, role="marker", take_collection=None, current_frame=None, bake=False):
     """A new empty in `collection` following `locations` and hidden where absent.
 
     `frame_index`: (K,) sorted unique take frame indices; `locations`: (K, 3)
@@ -81,7 +89,9 @@ def animated_empty(name, collection, frame_index, locations, scene_frames, *, di
     Location keys are LINEAR (in-between frames of a sub-frame render are
     interpolated, not snapped). `current_frame` (scene frame): the empty's
     un-animated visibility and location are set to that frame's, so the scene
-    is right before the next frame change re-evaluates the animation.
+    is right before the next frame change re-evaluates the animation. `bake`:
+    the location keys become baked samples over the empty's frames (long takes,
+    see BAKE_ABOVE_FRAMES).
     """
     ob = bpy.data.objects.new(name, None)
     ob.empty_display_type = display_type
@@ -95,8 +105,10 @@ def animated_empty(name, collection, frame_index, locations, scene_frames, *, di
         at = max(0, int(np.searchsorted(frames, now, side="right")) - 1)
         ob.location = tuple(float(v) for v in locations[at])
         ob.hide_viewport = ob.hide_render = bool(hidden[max(0, int(np.searchsorted(f_vis, now, side="right")) - 1)])
-    anim_keys.key_vector(ob, "location", frames, locations, interpolation="LINEAR", group="Object Transforms",
-                         action_name=f"{name}Action")
+    location = anim_keys.key_vector(ob, "location", frames, locations, interpolation="LINEAR",
+                                    group="Object Transforms", action_name=f"{name}Action")
+    if bake and len(frames):
+        anim_keys.bake(location, frames[0], frames[-1])
     for path in ("hide_viewport", "hide_render"):
         anim_keys.key_property(ob, path, f_vis, hidden, interpolation="CONSTANT", group="Visibility")
     action = ob.animation_data.action

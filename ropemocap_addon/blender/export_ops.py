@@ -22,6 +22,7 @@ from ..core.commands import export as export_cmd
 from ..core.errors import CommandError
 from ..core.session import Session
 from . import anim_keys, session_store, tags, timeline
+from .pose_sampling import keyed_paths
 
 WHAT_ROLES = {"character": "character_marker", "rope": "rope_trace"}
 
@@ -34,7 +35,8 @@ def _objects(take, role):
     obs = [ob for ob in bpy.data.objects if tags.role_of(ob) == role and tags.take_of(ob) == take]
     if role == "rope_trace":
         return sorted(obs, key=lambda ob: int(ob.get("ropemocap_trace", 0)))
-    return sorted(obs, key=lambda ob: ob.name)
+    # in trajectory order, whatever their names (after recombination: the bones they ride)
+    return sorted(obs, key=lambda ob: (int(ob.get("ropemocap_trajectory", 0)), ob.name))
 
 
 def _keys(ob, data_path, index):
@@ -67,14 +69,8 @@ def take_trajectories(take, what: str = "character", axes: str = "file", observe
     if not objects:
         raise ExportFailed(f"the take '{take.name}' has no {what} empties yet: track the rope first (Track Rope)")
     scene_frames = timeline.scene_frames(session.frame_numbers, options["start_frame"])
-    dense = np.full((len(scene_frames), len(objects), 3), np.nan, dtype=np.float64)
+    dense = keyed_paths(objects, scene_frames)  # NaN where an empty is hidden (no sample there)
     for m, ob in enumerate(objects):
-        frames, _ = _keys(ob, "location", 0)
-        rows = np.searchsorted(scene_frames, np.rint(frames).astype(np.int64))
-        ok = (rows < len(scene_frames)) & (scene_frames[np.minimum(rows, len(scene_frames) - 1)] == np.rint(frames))
-        for c in range(3):
-            _, values = _keys(ob, "location", c)
-            dense[rows[ok], m, c] = values[ok]
         if what == "rope" and observed_only:
             dense[_invented_at(ob, scene_frames), m] = np.nan
     prefix = f"{take.name} "

@@ -25,7 +25,7 @@ from mathutils import Matrix, Vector
 
 from ..core import align, rigid
 from . import anim_keys, tags
-from .pose_sampling import sample_bone_heads, sample_object_paths
+from .pose_sampling import evaluating_only, object_paths, sample_bone_heads
 
 HOLD = "Hold"  # the constraint's name on a held rope end
 #: at most this many held frames are sampled to find the hand's offset (a mean: more changes nothing)
@@ -62,9 +62,9 @@ def find_rope_holds(context, armature, rope_ends, frames, *, radius_m: float | N
     scene = context.scene
     hand_paths = sample_bone_heads(scene, armature, hands, frames)
     if rope_paths is None:
-        rope_paths = sample_object_paths(scene, rope_ends, frames)
+        rope_paths = object_paths(scene, rope_ends, frames)
     if radius_m is None and neighbours:
-        radius_m = align.hold_radius(rope_paths, sample_object_paths(scene, neighbours, frames))
+        radius_m = align.hold_radius(rope_paths, object_paths(scene, neighbours, frames))
     elif radius_m is None:
         radius_m = align.HAND_REACH_M + 0.2
     holds = align.find_hand_holds(rope_paths, hand_paths, radius=radius_m, min_fraction=min_fraction)
@@ -88,12 +88,13 @@ def hold_end(context, end, armature, bone_name, frames, held=None, take=None):
     pb = armature.pose.bones[bone_name]
     tail = Matrix.Translation((0.0, pb.bone.length, 0.0))
     spaces, where = [], []
-    for frame in sampled:
-        scene.frame_set(int(frame))
-        # bone-parented children sit at the bone's tail: child world = arm @ pose @ T(0, length, 0) @ local
-        spaces.append(np.array(armature.matrix_world @ pb.matrix @ tail))
-        where.append(np.array(end.matrix_world.translation))
-    scene.frame_set(frame_before)
+    with evaluating_only(scene, [end, armature]):
+        for frame in sampled:
+            scene.frame_set(int(frame))
+            # bone-parented children sit at the bone's tail: child world = arm @ pose @ T(0, length, 0) @ local
+            spaces.append(np.array(armature.matrix_world @ pb.matrix @ tail))
+            where.append(np.array(end.matrix_world.translation))
+        scene.frame_set(frame_before)
     offset, distances = rigid.fixed_point(np.array(spaces), np.array(where))
     hold = bpy.data.objects.new(f"{end.name} {HOLD}", None)
     hold.empty_display_type = 'SPHERE'

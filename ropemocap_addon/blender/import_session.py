@@ -36,8 +36,10 @@ FILE_EXTENSIONS = (".csv", ".c3d", ".tsv", ".trc")
 
 #: "Marker Empties: Automatic" reuses empties above this many fragments. Blender's cost
 #: per object (first evaluation, every played frame) makes thousands of empties sluggish:
-#: see `bench import` (a 10-minute take: ~7,000 fragments, ~60 at any moment).
-AUTO_REUSE_FRAGMENTS = 1500
+#: see `bench import` (a 10-minute take: ~7,000 fragments, ~60 at any moment; one empty per
+#: fragment played 5.5 frames/s, about 25 microseconds per empty and frame): 1000 empties
+#: still play at about 40 frames/s.
+AUTO_REUSE_FRAGMENTS = 1000
 
 
 class ImportFailed(Exception):
@@ -111,6 +113,7 @@ def build_take(context, session: Session, take_name: str, *, units_override="FIL
     if reuse_empties is None:  # automatic: only long, heavily fragmented takes
         reuse_empties = len(linked.fragment_names) > AUTO_REUSE_FRAGMENTS
     options["reuse_empties"] = bool(reuse_empties)
+    options["display_type"], options["display_size"] = display_type, float(display_size)  # to rebuild them
     scene = context.scene
     frames = timeline.scene_frames(linked.frame_numbers, start_frame)
     now = scene.frame_current
@@ -120,7 +123,7 @@ def build_take(context, session: Session, take_name: str, *, units_override="FIL
     tags.tag(take, "take")
     try:
         scene.collection.children.link(take)
-        lanes = _build_markers(linked, take, options, display_type, display_size, now)
+        lanes = build_markers(linked, take, options, now)
         session_store.save(linked, take, options, lanes)
         # a few facts for the panel (reading the stored session on every redraw would be slow)
         take["ropemocap_frames"] = int(linked.n_frames)
@@ -153,13 +156,21 @@ def remove_take(take):
     bpy.data.collections.remove(take)
 
 
-def _build_markers(session: Session, take, options, display_type, display_size, current_frame):
-    """The marker empties of `take` (see the module docstring); returns (T,) the slot of each fragment."""
+def build_markers(session: Session, take, options, current_frame, lanes=None):
+    """The marker empties of `take` (see the module docstring); returns (T,) the slot of each fragment.
+
+    `lanes`: the slots to use (those stored with the take, when its raw markers are shown again);
+    default: one per fragment, or packed (marker_slots) with options["reuse_empties"].
+    """
+    display_type = options.get("display_type", "SPHERE")
+    display_size = options.get("display_size", 0.02)
     located = to_blender(session.points, options).astype(np.float32)  # (N, 3) metres, Z-up
     frames = timeline.scene_frames(session.frame_numbers, options["start_frame"])
     frame_of_point = session.point_frame_index
     n_frag = len(session.fragment_names)
-    if options["reuse_empties"]:
+    if lanes is not None:
+        lanes = np.asarray(lanes, dtype=np.int32)
+    elif options["reuse_empties"]:
         lanes = marker_slots.pack(*marker_slots.fragment_spans(session.fragment_ids, frame_of_point, n_frag))
     else:
         lanes = np.arange(n_frag, dtype=np.int32)
@@ -171,7 +182,8 @@ def _build_markers(session: Session, take, options, display_type, display_size, 
             name = session.fragment_names[lane]
         ob = empties.animated_empty(name, take, frame_of_point[idx], located[idx], frames,
                                     display_type=display_type, size=display_size, role="marker",
-                                    take_collection=take, current_frame=current_frame)
+                                    take_collection=take, current_frame=current_frame,
+                                    bake=empties.should_bake(session.n_frames))
         ob["ropemocap_lane"] = int(lane)
         if not options["reuse_empties"]:
             ob["ropemocap_fragment"] = name

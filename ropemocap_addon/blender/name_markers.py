@@ -23,8 +23,10 @@ from .pose_sampling import sample_bone_world_matrices
 #: a marker rides a bone when its path stays this close to one point in the bone's space (metres):
 #: skin slides over a real bone by a centimetre or so
 MAX_RESIDUAL_M = 0.02
-#: frames compared (spread over the take): the fit is a mean, a few hundred frames decide it
-MAX_FRAMES = 300
+#: frames compared per trajectory (spread over its own frames): the fit is a mean, a few dozen decide it
+FRAMES_PER_MARKER = 40
+#: a trajectory seen on fewer frames than this keeps its number (a handful of frames fits any bone)
+MIN_FRAMES = 12
 PROP_BONE = "ropemocap_bone"
 PROP_RESIDUAL = "ropemocap_residual_m"
 
@@ -46,14 +48,24 @@ def name_after_bones(context, take, armature, markers, frames, max_residual_m: f
     """
     markers = np.asarray(markers, dtype=np.float64)
     frames = np.asarray(frames)
-    seen = np.flatnonzero(np.isfinite(markers).all(axis=2).any(axis=1))
-    pick = seen[np.unique(np.linspace(0, len(seen) - 1, min(MAX_FRAMES, len(seen))).round().astype(np.int64))]
+    seen = np.isfinite(markers).all(axis=2)  # (G, C)
+    picks = []  # per trajectory: up to FRAMES_PER_MARKER of its frames, spread over them
+    for c in range(markers.shape[1]):
+        where = np.flatnonzero(seen[:, c])
+        picks.append(where[np.unique(np.linspace(0, len(where) - 1, min(FRAMES_PER_MARKER, len(where)))
+                                     .round().astype(np.int64))] if len(where) >= MIN_FRAMES else where[:0])
+    union = np.unique(np.concatenate(picks)) if picks else np.zeros(0, np.int64)
     bones = [pb.name for pb in armature.pose.bones]
-    matrices = sample_bone_world_matrices(context.scene, armature, frames[pick])
-    residuals = rigid.rider_residuals(matrices, markers[pick])
     lengths = [pb.bone.length for pb in armature.pose.bones]
-    names, fit, best = rigid.rider_names(bones, residuals, max_residual_m,
-                                   distances=rigid.segment_distances(matrices, lengths, markers[pick]))
+    matrices = sample_bone_world_matrices(context.scene, armature, frames[union])  # (U, B, 4, 4)
+    residuals = np.full((markers.shape[1], len(bones)), np.inf)
+    distances = np.full_like(residuals, np.inf)
+    for c, pick in enumerate(picks):
+        if len(pick):
+            rows = np.searchsorted(union, pick)
+            residuals[c] = rigid.rider_residuals(matrices[rows], markers[pick, c:c + 1])[0]
+            distances[c] = rigid.segment_distances(matrices[rows], lengths, markers[pick, c:c + 1])[0]
+    names, fit, best = rigid.rider_names(bones, residuals, max_residual_m, distances=distances)
     objects = character_objects(take)
     for c, ob in objects.items():  # back to the numbers first, so a second run names from scratch
         ob.name = build_character.character_name(take.name, c)

@@ -21,11 +21,12 @@ def short_name(take, name: str) -> str:
     return name[len(take.name) + 1:] if take is not None and name.startswith(take.name + " ") else name
 
 
-def draw_raw_toggle(layout, context, take):
-    """The take collection's eye in the Outliner, as a "Raw Markers" checkbox (hidden once tracked)."""
-    layer = raw_take.layer_collection(context.view_layer, take)
-    if layer is not None:
-        layout.prop(layer, "hide_viewport", text="Raw Markers", invert_checkbox=True)
+def draw_raw_toggle(layout, take):
+    """A "Raw Markers" toggle button: pressed while the take's raw empties are shown (tracking hides them)."""
+    shown = raw_take.is_shown(take)
+    op = layout.operator("ropemocap.show_raw_markers", text="Raw Markers", depress=shown,
+                         icon='HIDE_OFF' if shown else 'HIDE_ON')
+    op.show = not shown
 
 
 def rope_object(take):
@@ -76,11 +77,11 @@ class ROPEMOCAP_PT_main(_RopeMocapPanel, bpy.types.Panel):
         if tags.is_take(take):
             n = sum(1 for ob in take.objects if tags.role_of(ob) == "marker")
             col = layout.column(align=True)
-            col.label(text=f"{n} marker empties", icon='EMPTY_DATA')
+            col.label(text=f"{n} marker empties" if n else "Raw markers hidden", icon='EMPTY_DATA')
             col.label(text=f"{take.get('ropemocap_fragments', n)} fragments", icon='BLANK1')
             col.label(text=f"{take.get('ropemocap_frames', 0)} frames at {take.get('ropemocap_fps', 0.0):g} fps",
                       icon='TIME')
-            draw_raw_toggle(layout, context, take)
+            draw_raw_toggle(layout, take)
 
 
 class ROPEMOCAP_PT_selection(_RopeMocapPanel, bpy.types.Panel):

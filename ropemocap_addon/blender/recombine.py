@@ -58,7 +58,7 @@ from ..core import align
 from ..core.session import UNIT_TO_METRES
 from . import anim_keys, hand_holds, name_markers, rope_ends, tags
 from .hand_holds import Attachment, attach_rope_ends, find_rope_holds  # noqa: F401  (the recombine API)
-from .pose_sampling import sample_bone_heads, sample_object_paths  # noqa: F401
+from .pose_sampling import object_paths, sample_bone_heads, sample_object_paths  # noqa: F401
 
 SKELETON_EXTENSIONS = (".bvh", ".fbx")
 
@@ -338,7 +338,7 @@ def character_markers_from_scene(context, take):
     markers = [objects[c] for c in sorted(objects)]
     session, options = session_store.load(take)
     frames = grid_frames(session.frame_numbers, options["start_frame"])
-    return sample_object_paths(context.scene, markers, frames), [ob.name for ob in markers]
+    return object_paths(context.scene, markers, frames), [ob.name for ob in markers]
 
 
 def _rope_traces(take) -> list:
@@ -386,9 +386,12 @@ def guess_bvh_scale(context, armature, markers, capture_fps: float, skeleton_fps
 
 def _remove_armature(armature) -> None:
     data = armature.data
+    action = armature.animation_data.action if armature.animation_data else None
     bpy.data.objects.remove(armature)
     if data is not None and data.users == 0:
         bpy.data.armatures.remove(data)
+    if action is not None and action.users == 0:
+        bpy.data.actions.remove(action)  # a long take's skeleton keys weigh hundreds of megabytes
 
 
 def remove_skeletons(take) -> None:
@@ -455,15 +458,20 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     if scale is None and Path(skeleton_path).suffix.lower() == ".fbx":
         # FBX states its unit and Blender's importer applies it: keep only the take's extra import scale
         scale = float(options["scale"]) / UNIT_TO_METRES[options["units"]]
-    elif scale is None:
+    armature = None
+    if scale is None and Path(skeleton_path).suffix.lower() != ".fbx":
         # BVH states no unit: import at 1, compare the body's size with the markers', import again
-        armature, file_fps = import_skeleton(context, skeleton_path, global_scale=1.0, **axis_options)
+        # (unless it is in metres: a long take's skeleton is a gigabyte to import)
+        armature, skeleton_fps = import_skeleton(context, skeleton_path, global_scale=1.0, **axis_options)
         try:
-            unit, scale, ratio = guess_bvh_scale(context, armature, markers, session.fps, file_fps)
+            unit, scale, ratio = guess_bvh_scale(context, armature, markers, session.fps, skeleton_fps)
         finally:
-            _remove_armature(armature)
+            if scale != 1.0:
+                _remove_armature(armature)
+                armature = None
         unit_note = f"BVH unit {unit} (guessed: then the skeleton is {ratio:.2f}x the markers' size)"
-    armature, skeleton_fps = import_skeleton(context, skeleton_path, global_scale=scale, **axis_options)
+    if armature is None:
+        armature, skeleton_fps = import_skeleton(context, skeleton_path, global_scale=scale, **axis_options)
     tags.tag(armature, "skeleton", take)
     _place_armature(context, take, armature)
     offset = None if start_frame is None else float(start_frame) - float(session.frame_numbers[0])

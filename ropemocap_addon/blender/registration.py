@@ -15,6 +15,7 @@ import importlib
 MODULES = [
     "properties",
     "import_session",
+    "raw_take",
     "track_ops",
     "panel",
     "export_ops",

@@ -362,6 +362,8 @@ def finish(context, job: TrackJob) -> str:
     if not tags.is_take(take):
         raise UserError(f"the take '{job.take_name}' was removed or renamed while tracking: track it again")
     result = job.result
+    # first, so a long take never holds its raw keys and the new ones at once (raw_take.py: they weigh)
+    raw_take.hide(take)
     build_rope.build(context, take, result, job.options, radius=props.rope_radius,
                      resolution=props.curve_resolution, length_m=props.rope_length)
     n_char = noise = 0
@@ -370,7 +372,6 @@ def finish(context, job: TrackJob) -> str:
     else:
         tags.remove_owned(build_character.ROLES, take)
     stage.build(context, take, _take_extent(job.session, result, job.options))
-    raw_take.set_visible(context.view_layer, take, False)  # the traces and the character show its points
     _markers_in_trace_order(props, job.session, result)
     percent, longest = build_rope.trace_stats(result)
     properties.clear_results(props)
@@ -393,7 +394,8 @@ def finish(context, job: TrackJob) -> str:
     if props.build_character:
         line += f"; {n_char} character trajectories, {noise} noise points left out"
     props.last_report = line
-    context.scene.frame_set(context.scene.frame_current)
+    # (no frame_set here: evaluating the scene copies every action it holds; the panel's operator shows the
+    # result at once, a headless build need not evaluate before recombining or saving)
     return line
 
 
@@ -420,12 +422,14 @@ class ROPEMOCAP_OT_track_rope(bpy.types.Operator):
         except UserError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
-        except Exception as exc:  # a bug while building: keep no half-built rope
+        except Exception as exc:  # a bug while building: keep no half-built rope, the raw take as it was
             take = bpy.data.collections.get(job.take_name)
             if tags.is_take(take):
                 tags.remove_owned(build_rope.ROLES + build_character.ROLES + stage.ROLES, take)
+                raw_take.show(context, take)
             self.report({'ERROR'}, f"building the rope failed ({type(exc).__name__}: {exc}); please report this")
             return {'CANCELLED'}
+        context.scene.frame_set(context.scene.frame_current)
         for note in getattr(job.result, "notes", []):
             self.report({'INFO'}, f"tracker: {note}")
         self.report({'INFO'}, line)

@@ -201,6 +201,11 @@ def _overlap(offsets, n_skel: int, n_capture: int) -> np.ndarray:
     return np.maximum(np.minimum(n_skel, n_capture - offsets) - np.maximum(0, -offsets), 0)
 
 
+#: find_offset's spectra are computed for as many markers at once as keep one spectrum under this many
+#: complex values (16 bytes each: 64 MB)
+MAX_SPECTRUM_VALUES = 4_000_000
+
+
 def find_offset(joints, markers, *, min_overlap: float = 0.5, coverage: float = 0.5,
                 offsets=None, refine_window: int = 60) -> Alignment:
     """Find the start-frame offset that puts the joints on their nearest markers.
@@ -233,9 +238,6 @@ def find_offset(joints, markers, *, min_overlap: float = 0.5, coverage: float = 
     present = np.all(np.isfinite(markers), axis=2)  # (F, M)
     # centre on the markers' mean so the squared sums below stay small (precision)
     centre = np.nanmean(markers.reshape(-1, 3)[present.reshape(-1)], axis=0)
-    a = joints - centre
-    b = np.where(present[:, :, None], markers - centre, 0.0)
-    w = present.astype(np.float64)
 
     if offsets is None:
         offsets = np.arange(-(n_skel - 1), n_cap, dtype=np.int64)
@@ -248,35 +250,53 @@ def find_offset(joints, markers, *, min_overlap: float = 0.5, coverage: float = 
     overlap = overlap[overlap > 0]
     if len(offsets) == 0:
         raise ValueError("the skeleton and the capture do not overlap at any allowed offset")
+    # a marker seen on fewer frames than `coverage` of the smallest overlap can match at no offset: leave
+    # it out (a long take's character set is mostly short fragments; the result is the same)
+    seen_enough = np.flatnonzero(present.sum(axis=0) >= coverage * overlap.min() - 0.5)
+    if len(seen_enough) == 0:
+        raise ValueError("no offset has a marker present in enough frames for every joint")
+    a = joints - centre
+    b = np.where(present[:, seen_enough, None], markers[:, seen_enough] - centre, 0.0)
+    w = present[:, seen_enough].astype(np.float64)
+    n_markers = len(seen_enough)
 
     n_fft = 1 << int(np.ceil(np.log2(n_skel + n_cap)))
     lag = offsets % n_fft
-    # spectra of the marker-side series, shared by every joint
-    spec_w = np.fft.rfft(w, n=n_fft, axis=0)  # (n_fft // 2 + 1, M)
-    spec_b = [np.fft.rfft(b[:, :, k], n=n_fft, axis=0) for k in range(3)]
     ones = np.conj(np.fft.rfft(np.ones(n_skel), n=n_fft))[:, None]
+    # the joint-side spectra, shared by every marker
+    conj_a = [[np.conj(np.fft.rfft(a[:, j, k], n=n_fft))[:, None] for k in range(3)] for j in range(n_joints)]
+    conj_a2 = [np.conj(np.fft.rfft((a[:, j] ** 2).sum(axis=1), n=n_fft))[:, None] for j in range(n_joints)]
 
-    def at_lags(spec):  # inverse FFT, kept only at the offsets asked for: (D, M)
+    def at_lags(spec):  # inverse FFT, kept only at the offsets asked for: (D, chunk)
         return np.fft.irfft(spec, n=n_fft, axis=0)[lag]
 
-    count = at_lags(ones * spec_w)  # frames where marker m is present among the common frames
-    b2 = at_lags(ones * np.fft.rfft((b * b).sum(axis=2), n=n_fft, axis=0))
-    ok = count >= np.maximum(coverage * overlap[:, None], 1.0) - 0.5  # (D, M), counts are integers
-    best_per_joint = np.empty((len(offsets), n_joints))
-    best_marker = np.empty((len(offsets), n_joints), dtype=np.int64)
-    for j in range(n_joints):  # one joint at a time: memory (n_fft, M), not (n_fft, J, M)
-        conj_a = [np.conj(np.fft.rfft(a[:, j, k], n=n_fft))[:, None] for k in range(3)]
-        a2 = at_lags(np.conj(np.fft.rfft((a[:, j] ** 2).sum(axis=1), n=n_fft))[:, None] * spec_w)
-        ab = at_lags(sum(conj_a[k] * spec_b[k] for k in range(3)))
-        ssd = a2 + b2 - 2.0 * ab  # sum over common frames of |joint - marker|^2, (D, M)
-        msd = np.where(ok, np.maximum(ssd, 0.0) / np.maximum(count, 1.0), np.inf)
-        best_marker[:, j] = np.argmin(msd, axis=1)
-        best_per_joint[:, j] = msd[np.arange(len(offsets)), best_marker[:, j]]
+    best_per_joint = np.full((len(offsets), n_joints), np.inf)
+    best_marker = np.zeros((len(offsets), n_joints), dtype=np.int64)
+    # markers a chunk at a time: a spectrum is (n_fft / 2, chunk) complex; all markers of a ten-minute
+    # take at once would be gigabytes
+    chunk = max(1, int(MAX_SPECTRUM_VALUES // (n_fft // 2 + 1)))
+    for lo in range(0, n_markers, chunk):
+        part = slice(lo, min(lo + chunk, n_markers))
+        spec_w = np.fft.rfft(w[:, part], n=n_fft, axis=0)  # (n_fft // 2 + 1, chunk)
+        spec_b = [np.fft.rfft(b[:, part, k], n=n_fft, axis=0) for k in range(3)]
+        count = at_lags(ones * spec_w)  # frames where marker m is present among the common frames
+        b2 = at_lags(ones * np.fft.rfft((b[:, part] ** 2).sum(axis=2), n=n_fft, axis=0))
+        ok = count >= np.maximum(coverage * overlap[:, None], 1.0) - 0.5  # (D, chunk), counts are integers
+        for j in range(n_joints):
+            a2 = at_lags(conj_a2[j] * spec_w)
+            ab = at_lags(sum(conj_a[j][k] * spec_b[k] for k in range(3)))
+            ssd = a2 + b2 - 2.0 * ab  # sum over common frames of |joint - marker|^2, (D, chunk)
+            msd = np.where(ok, np.maximum(ssd, 0.0) / np.maximum(count, 1.0), np.inf)
+            here = np.argmin(msd, axis=1)
+            value = msd[np.arange(len(offsets)), here]
+            better = value < best_per_joint[:, j]  # the first marker wins a tie, as one argmin over all
+            best_per_joint[better, j] = value[better]
+            best_marker[better, j] = lo + here[better]
     costs = np.sqrt(best_per_joint.mean(axis=1))  # inf when any joint has no candidate
     if not np.any(np.isfinite(costs)):
         raise ValueError("no offset has a marker present in enough frames for every joint")
     i_best = int(np.argmin(costs))
-    matches = best_marker[i_best]
+    matches = seen_enough[best_marker[i_best]]
     best = int(offsets[i_best])
     # floor: a thousandth of the markers' spatial spread, so noise-free data does not divide by 0
     floor = 1e-3 * float(np.nanstd(markers.reshape(-1, 3)[present.reshape(-1)])) + 1e-12

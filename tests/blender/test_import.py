@@ -97,7 +97,7 @@ def test_unit_axis_and_start_frame_options(clean_scene):
     assert clean_scene.render.fps == 24  # the empty start-up scene's rate, left alone
     assert (clean_scene.frame_start, clean_scene.frame_end) == (101, 110)
     assert session_store.options(take) == {"units": "mm", "up_axis": "Z", "scale": 0.002, "start_frame": 101,
-                                           "reuse_empties": False}
+                                           "reuse_empties": False, "display_type": "SPHERE", "display_size": 0.02}
 
 
 def test_slots_pack_fragments_that_never_overlap():
@@ -297,3 +297,27 @@ def test_asset_markers_option_reaches_the_reader(clean_scene):
     with_samples = {full.fragment_names[i] for i in np.unique(full.fragment_ids) if i >= 0}
     assert n_full == len(with_samples) and n_full > n_plain
     assert clean_scene.ropemocap.take.name.startswith("Take 2016-01-05")  # the file's own take name
+
+
+def test_a_long_take_keeps_its_motion_as_baked_samples(clean_scene):
+    """Above empties.BAKE_ABOVE_FRAMES frames the marker empties' motion is baked (16 bytes a frame and
+    channel instead of a 72-byte key): it plays exactly as the keys would, and the raw empties' hidden
+    stretches stay hidden."""
+    from ropemocap_addon.blender import anim_keys, empties, pose_sampling
+
+    n = empties.BAKE_ABOVE_FRAMES + 10
+    t = np.arange(n, dtype=np.float64)
+    dense = np.stack([np.c_[t * 0.01, 1000 + 0 * t, 5 * np.sin(t / 50)], np.c_[200 + 0 * t, t * 0.02, 0 * t]], axis=1)
+    dense[100:140, 1] = np.nan  # marker B hidden a while
+    session = Session.from_dense(dense.astype(np.float32), names=["A", "B"], fps=120.0, units="mm", up_axis="Z")
+    take = import_session.build_take(bpy.context, session, "Long", reuse_empties=False)
+    a, b = sorted((ob for ob in take.objects if tags.role_of(ob) == "marker"), key=lambda ob: ob.name)
+    fc = anim_keys.find_fcurve(a, "location", 0)
+    assert len(fc.keyframe_points) == 0 and len(fc.sampled_points) == n  # baked, one sample per frame
+    for k in (0, 77, 120, n - 1):
+        clean_scene.frame_set(1 + k)
+        assert tuple(a.location) == pytest.approx(tuple(dense[k, 0] / 1000.0), abs=1e-6)
+        assert b.hide_viewport == (100 <= k < 140)
+    paths = pose_sampling.keyed_paths([a, b], np.arange(1, n + 1))
+    assert np.isnan(paths[100:140, 1]).all() and not np.isnan(paths[:100, 1]).any()
+    np.testing.assert_allclose(paths[:100, 1], dense[:100, 1] / 1000.0, atol=1e-6)

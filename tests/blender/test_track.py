@@ -188,7 +188,7 @@ def test_undo_after_track_restores_the_scene(scene_with_take):
     # ('EXEC_DEFAULT', True): run with an undo push, as Blender does after an operator from the UI
     # (a plain bpy.ops call from a script pushes no undo step of its own).
     assert bpy.ops.ropemocap.track_rope('EXEC_DEFAULT', True) == {"FINISHED"}
-    assert len(bpy.data.objects) > len(before)
+    assert sorted(ob.name for ob in bpy.data.objects) != before  # rope and character in, raw markers out
     bpy.ops.ed.undo()
     assert sorted(ob.name for ob in bpy.data.objects) == before
     assert len(bpy.context.scene.ropemocap.results) == 0
@@ -284,19 +284,25 @@ def test_sample_session_end_to_end_against_ground_truth(clean_scene):
 
 
 def test_after_tracking_the_raw_take_is_hidden_and_a_stage_frames_it(scene_with_take):
-    """The raw empties would draw every marker a second time over the traces and the character set:
-    Track Rope hides the take collection (its eye in the Outliner, the panel's Raw Markers toggle)."""
-    from ropemocap_addon.blender import raw_take
-
+    """The raw empties would draw every marker a second time over the traces and the character set, and
+    weigh as much again: Track Rope removes them, Show Raw Markers builds them again from the stored session."""
     scene, take, _session, rope = scene_with_take
-    raw = next(ob for ob in take.objects if tags.role_of(ob) == "marker" and not ob.hide_viewport)
-    assert raw.visible_get()
+
+    def raw():
+        return {ob["ropemocap_lane"]: (ob.name, tuple(round(v, 6) for v in ob.matrix_world.translation),
+                                       ob.hide_viewport)
+                for ob in take.objects if tags.role_of(ob) == "marker"}
+
+    scene.frame_set(70)
+    before = raw()
+    assert before
     assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
-    layer = raw_take.layer_collection(bpy.context.view_layer, take)
-    assert layer.hide_viewport and not raw.visible_get()
+    assert raw() == {} and not any(tags.role_of(a) == "marker" for a in bpy.data.actions)
     assert all(ob.visible_get() for ob in rope_traces(take) if not ob.hide_viewport)
-    layer.hide_viewport = False  # the toggle
-    assert raw.visible_get()
+    assert bpy.ops.ropemocap.show_raw_markers(show=True) == {"FINISHED"}  # the panel's toggle
+    scene.frame_set(70)
+    assert raw() == before  # the same empties, in the same slots, at the same places
+    assert bpy.ops.ropemocap.show_raw_markers(show=False) == {"FINISHED"} and raw() == {}
     # a camera and a light framing the take, the camera the scene's
     stage = {ob.type: ob for ob in bpy.data.objects if tags.role_of(ob) == "stage" and tags.take_of(ob) == take}
     assert set(stage) == {"CAMERA", "LIGHT"} and scene.camera == stage["CAMERA"]
