@@ -427,6 +427,34 @@ def scenario_addon():
     check("Track Rope finished", scene.ropemocap.tracked_frames > 0, scene.ropemocap.last_report)
     yield 1.0
 
+    # the numbers the panel shows (and the screenshots) are those of the tracker run on the same selection,
+    # as `python -m ropemocap_addon track` runs it
+    track_ops = sys.modules[EXT_MODULE + ".blender.track_ops"]
+    build_rope = sys.modules[EXT_MODULE + ".blender.build_rope"]
+    job = track_ops.prepare(bpy.context)
+    direct = sys.modules[EXT_MODULE + ".core.tracker"].track(job.session, job.selection, job.init_frame_number,
+                                                             job.params)
+    _percent, longest = build_rope.trace_stats(direct)
+    invented = float((direct.rope_status == 1).mean() * 100.0)
+    trajectories = len({int(t) for t in direct.point_track if t >= 0})
+    props = scene.ropemocap
+    check("the panel's numbers are the tracker's on the same selection",
+          (f"{props.invented_percent:.1f}", props.longest_gap, props.character_count)
+          == (f"{invented:.1f}", int(longest.max(initial=0)), trajectories),
+          f"panel {props.invented_percent:.1f}% / gap {props.longest_gap} / {props.character_count} trajectories, "
+          f"tracker {invented:.1f}% / gap {int(longest.max(initial=0))} / {trajectories}")
+
+    # Track Rope removes the raw empties (their points stay in the take's session: raw_take.py); the
+    # panel's Raw Markers toggle builds them again, for the picture of the rope among them
+    check("Track Rope hides the raw take", not any(role(ob) == "marker" for ob in take.all_objects))
+    with view3d_override():
+        ret = bpy.ops.ropemocap.show_raw_markers(show=True)
+    scene.frame_set(idle)
+    markers = [ob for ob in take.all_objects if role(ob) == "marker"]
+    rope = [ob for ob in markers if not ob.hide_viewport and ob.get("ropemocap_fragment", ob.name) in rope_names]
+    check("Raw Markers shows the raw take again", ret == {"FINISHED"} and len(rope) == len(rope_names),
+          f"{ret}, {len(rope)} of {len(rope_names)} rope fragments shown at frame {idle}")
+
     # 6. results: collections, trace empties, curve; the curve moves
     colls = {role(c) for c in bpy.data.collections if c.get("ropemocap_take") == take}
     check("result collections exist", {"rope"} <= colls, sorted(c for c in colls if c))

@@ -26,8 +26,10 @@ guessing pixels.
 
 Checks (made inside Blender, written to result.json, gathered by the driver into verdict.json):
 the lasso selected exactly the rope's fragments visible at the idle frame; the markers were
-stored; tracking finished; the result collections, trace empties and one rope curve exist; the
-curve and the traces move between frames; the curve runs along the rope (no segment longer than
+stored; tracking finished; the panel's numbers (invented %, longest gap, character trajectories) are
+those of the tracker run again on the same selection; Track Rope removed the raw empties and the
+panel's Raw Markers toggle brings them back; the result collections, trace empties and one rope
+object exist; the rope and the traces move between frames; the curve runs along the rope (no segment longer than
 1.5x the true neighbour spacing); no Python error in Blender's log. Screenshots land in
 tests/gui/out/<scenario>/ (gitignored); ROPEMOCAP_GUI_DOCS=1 copies three to docs/.
 """
