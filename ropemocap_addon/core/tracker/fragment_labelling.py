@@ -149,16 +149,9 @@ class FragmentLabeller:
         From the last sample and its velocity a marker strays at most marker noise + ½·a_max·gap²
         (with no velocity known, noise + v_max·gap). The prediction is the thesis's blend (eq. 3.6):
         α·(own velocity) + (1 − α)·(its adjacent neighbours' displacement), α = 1/gap."""
-        if side < 0:
-            i = bisect.bisect_left(self.firsts[j], k_end) - 1
-            if i < 0:
-                return None
-            kb = self.lasts[j][i]
-        else:
-            i = bisect.bisect_right(self.firsts[j], k_end)
-            if i >= len(self.firsts[j]):
-                return None
-            kb = self.firsts[j][i]
+        kb = self._own_sample(j, k_end, side)
+        if kb is None:
+            return None
         gap = abs(k_end - kb)
         if gap > self.propose_frames:
             return None
@@ -197,7 +190,7 @@ class FragmentLabeller:
         mean = (1.0 - w) * self.pos[kb, j] + w * self.pos[ka, j]
         return mean, self.noise + 0.5 * self.accel * (k - kb) * (ka - k)
 
-    def predict(self, j: int, frames: np.ndarray, ends: bool = True):
+    def predict(self, j: int, frames: np.ndarray):
         """Where the rope puts trace j at `frames` (n,) increasing, from what is labelled: (mean (n, 3),
         scale (n,)), scale = inf where nothing bears on it.
 
@@ -209,7 +202,7 @@ class FragmentLabeller:
         * two labelled traces in a row on one side (the thesis's N_j, eq. 3.4-3.5): the nearer moved by
           the arc to j along the line from the farther; off by at most BEND per unit of that arc, plus the
           slack of the rope between the two (a fold there says nothing of the way on), in proportion;
-        * with `ends`, at the first and last of `frames`, j's own samples before and after (:meth:`_own_motion`), and
+        * at the first and last of `frames`, j's own samples before and after (:meth:`_own_motion`), and
           over all frames the line between them where there are both (:meth:`_between_own`).
         """
         n = len(frames)
@@ -248,16 +241,15 @@ class FragmentLabeller:
             # its slack there (as for the bracket) widens the bound in proportion
             slack_back = np.sqrt(np.maximum(back ** 2 - nd ** 2, 0.0))
             add(one, mean, self.noise + BEND * out + slack_back * out / np.where(back > 0, back, 1.0))
-        if ends:
-            between = self._between_own(j, frames)
-            if between is not None:
-                add(np.ones(n, dtype=bool), *between)
-            for side, k in ((-1, 0), (1, n - 1)):
-                own = self._own_motion(j, int(frames[k]), side)
-                if own is not None:
-                    m = np.zeros(n, dtype=bool)
-                    m[k] = True
-                    add(m, np.broadcast_to(own[0], (n, 3)), np.full(n, own[1]))
+        between = self._between_own(j, frames)
+        if between is not None:
+            add(np.ones(n, dtype=bool), *between)
+        for side, k in ((-1, 0), (1, n - 1)):
+            own = self._own_motion(j, int(frames[k]), side)
+            if own is not None:
+                m = np.zeros(n, dtype=bool)
+                m[k] = True
+                add(m, np.broadcast_to(own[0], (n, 3)), np.full(n, own[1]))
         with np.errstate(invalid="ignore", divide="ignore"):
             mean = acc / prec[:, None]
             scale = np.where(prec > 0, 1.0 / np.sqrt(prec), np.inf)
@@ -387,7 +379,8 @@ class FragmentLabeller:
         return seeds
 
     def run_queue(self, progress=None):
-        """Take the queued pairings, cheapest first, until none is admissible."""
+        """Take the queued pairings, cheapest first, until none is admissible. progress(share) is called
+        now and then with a rough share done (pairings taken over fragments in the take)."""
         taken = 0
         while self.heap:
             c, _, t, j, obstacles = heapq.heappop(self.heap)
@@ -415,8 +408,8 @@ class FragmentLabeller:
                 self.propose(o, jo)  # it may be another trace's marker, and what it blocked is free
             self.propose(t, j)
             taken += 1
-            if progress is not None and taken % 256 == 0:
-                progress()
+            if progress is not None and taken % 32 == 0:
+                progress(min(1.0, taken / max(1, self.tl.n_tracklets)))
 
     def write(self, arrays: RopeArrays):
         """The labelling into `arrays`: held samples observed; the others invented, linearly interpolated
