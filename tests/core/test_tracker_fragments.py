@@ -132,3 +132,23 @@ def test_a_fragment_cheaper_than_the_one_in_its_way_takes_its_place():
     lab.run_queue()
     assert lab.label[real] == 3
     assert lab.label[fake] == -1
+
+
+def test_the_offline_labelling_reports_progress_and_can_be_cancelled():
+    """The labelling reports its share of the rope stage (0 .. 0.7) while it runs, and a False from the
+    callback there cancels the track (Esc in Blender), as the frame-by-frame passes did."""
+    from ropemocap_addon.core.tracker import Cancelled
+
+    dense = rope_take(n_frames=400, turn_hz=1.0)
+    for k in range(20, 400, 10):  # a gap every 10 frames: many fragments to label
+        dense[k, k % 10] = np.nan
+    s = session_of(dense)
+    seen = []
+
+    def progress(fraction):
+        seen.append(fraction)
+        return not (0.0 < fraction < 0.7)
+
+    with pytest.raises(Cancelled):
+        track(s, RopeSelection(kind="ids", names=rope_names()), 0, progress=progress)
+    assert 0.0 < seen[-1] < 0.7

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .default import track_default
+from .errors import Cancelled
 from .fragment_labelling import label_fragments
 from .init_phase import init_from_selection, initialise
 from .state import refine_rest_spacing
@@ -47,15 +48,19 @@ def _track_fragments(session, tracklets, init, res, arrays, k0, progress):
     """Label, and once more if the labelling saw the rope longer between two markers than the init frame
     said: a chord at the init frame is only a lower bound on the rope between two markers (a rope hanging
     in a curve is longer), and a bound too short refuses the markers of that rope once it is pulled taut."""
+    def tick(share):  # the pipeline's rope stage is 0 .. 0.7 of the progress; False there cancels
+        if progress is not None and progress(0.7 * share) is False:
+            raise Cancelled()
+
     rest = init.rest_spacing.astype(np.float64)
     for _ in range(RELABEL_PASSES):
-        label_fragments(session, tracklets, init.init_points, rest, res, arrays)
+        label_fragments(session, tracklets, init.init_points, rest, res, arrays, tick)
         longer = refine_rest_spacing(arrays, rest)
         if not np.any(longer > rest + res.units(res.spacing_tol_m)):
             return
         arrays.reset(0, session.n_frames)
         rest = longer
-    label_fragments(session, tracklets, init.init_points, rest, res, arrays)
+    label_fragments(session, tracklets, init.init_points, rest, res, arrays, tick)
 
 
 #: the labelling is redone at most this many times with the spacing it measured (each pass can only
