@@ -17,6 +17,7 @@ MODULES = [
     "import_session",
     "raw_take",
     "track_ops",
+    "autodetect_ops",
     "panel",
     "export_ops",
     "recombine_ops",
