@@ -138,6 +138,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="folder to write the results into")
     add_selection_arguments(parser)
     add_tracker_arguments(parser)
+    parser.add_argument("--corrections", metavar="FILE",
+                        help="the animator's fixes exported from Blender (Rope Mocap > Corrections > Export, JSON): "
+                             "applied to the tracked rope as constraints")
 
 
 def add_tracker_arguments(parser) -> None:
@@ -167,11 +170,16 @@ def run(args) -> int:
     params = params_from_args(args)
     selection, init_frame = selection_from_args(args)
     check_out_dir(args.out)  # before the long work, not after it
+    corrections = None
+    if getattr(args, "corrections", None):
+        from ..corrections import load as load_corrections
+
+        corrections = load_corrections(args.corrections)  # a bad file is refused before the long work
     session = formats.read(args.session)
     try:
         init_frame, selection, frame_note = resolve_init_frame(args, session, selection, params)
         check_rope_size(selection, init_frame, session)
-        result = track(session, selection, init_frame, params)
+        result = track(session, selection, init_frame, params, corrections=corrections)
     except TrackError as exc:  # the tracker's messages are about this take: name its file
         raise TrackError(f"{args.session}: {exc}") from None
     if frame_note:

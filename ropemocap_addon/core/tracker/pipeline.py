@@ -21,12 +21,14 @@ from .tracklets import build as build_tracklets
 
 
 def track(session, selection: RopeSelection, init_frame: int, params: TrackParams | None = None,
-          progress=None) -> TrackResult:
+          progress=None, corrections=None) -> TrackResult:
     """Separate the rope from the character in `session`.
 
     session: a core Session (file units/axes). selection: how the rope is chosen
     at `init_frame` (a file frame number). progress(fraction in 0..1) -> bool is
     called now and then; returning False raises :class:`Cancelled`.
+    corrections: the animator's fixes (core.corrections statements), applied to the result as constraints
+    (:func:`..corrections.apply`: pinned samples forced, the gaps they open repaired).
     Raises :class:`TrackError` for a selection or init frame that cannot be used.
     """
     params = params or TrackParams()
@@ -90,7 +92,7 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     used["selected_markers"] = int(len(sel))
     used["traces"] = int(len(init.init_points))
     used["method_used"] = method.name
-    return TrackResult(
+    result = TrackResult(
         frame_numbers=session.frame_numbers.copy(),
         rope=arrays.pos,
         rope_status=arrays.status,
@@ -103,6 +105,11 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         timings=timings,
         notes=notes,
     )
+    if corrections:
+        from ..corrections import apply
+
+        result = apply(session, result, corrections)
+    return result
 
 
 def lowest_rope_height(arrays: RopeArrays, up_index: int) -> float | None:
