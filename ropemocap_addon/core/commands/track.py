@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import progress
 from ..atomic import atomic_folder
 from ..errors import CommandError
 from ..tracker.api import INVENTED, OBSERVED, RopeSelection, TrackParams, TrackResult
@@ -179,7 +180,9 @@ def run(args) -> int:
     try:
         init_frame, selection, frame_note = resolve_init_frame(args, session, selection, params)
         check_rope_size(selection, init_frame, session)
-        result = track(session, selection, init_frame, params, corrections=corrections)
+        with progress.bar(desc=f"track {Path(args.session).name}") as bar:  # a bar on a terminal only
+            result = track(session, selection, init_frame, params, progress=bar.fraction,
+                           corrections=corrections)
     except TrackError as exc:  # the tracker's messages are about this take: name its file
         raise TrackError(f"{args.session}: {exc}") from None
     if frame_note:
