@@ -33,11 +33,13 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from ..core import progress
 from ..core.commands import track
 from ..core.errors import CommandError
 
 TAKE_EXTENSIONS = (".csv", ".c3d", ".tsv", ".trc")  # as import_session.FILE_EXTENSIONS (no bpy here)
-SUMMARY_FIELDS = ("take", "frames", "traces", "invented_percent", "residual_mm", "seconds", "status", "blend", "sheet")
+SUMMARY_FIELDS = ("take", "frames", "traces", "invented_percent", "residual_mm", "seconds", "status", "blend", "sheet",
+                  "attempts", "workers")
 #: the package's root folder (ropemocap_addon/) and the folder holding it
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
@@ -73,6 +75,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="render these capture frame numbers instead (as in the file)")
     parser.add_argument("--jobs", type=int, default=1, metavar="N", help="folder: takes built at once (default 1)")
     parser.add_argument("--timeout", type=float, metavar="S", help="folder: give up on a take after S seconds")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help="folder: build the takes as tasks on this Dask scheduler's workers (docs/batch.md); "
+                             "without it, --jobs N runs them on a local Dask cluster of N worker processes")
+    parser.add_argument("--no-dask", action="store_true",
+                        help="folder: --jobs N child processes of this one, without Dask (as where Dask is not "
+                             "installed, e.g. inside a Blender binary)")
     parser.add_argument("--summary-json", metavar="FILE", help=argparse.SUPPRESS)  # a batch child's report
     track.add_selection_arguments(parser)
     for action in parser._actions:  # build: the init frame may be left out (then: the take's first frame)
@@ -105,6 +113,8 @@ class TakeSummary:
     blend: str = ""
     sheet: str = ""
     notes: str = ""
+    attempts: int = 1  #: how many times a worker started it (2: its first worker died; batch_dask)
+    workers: str = ""  #: the Dask workers that ran it, "(died)" after one that was lost mid-take
 
 
 class BuildFailed(Exception):
@@ -171,7 +181,10 @@ def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
     except (CommandError, ValueError, LookupError) as exc:
         raise BuildFailed(f"rope selection: {exc}") from None
     job = track_ops.TrackJob(take, session, options, selection, int(init_frame), params)
-    job.run()
+    with progress.bar(desc=f"build {session_path.name}: track") as bar:  # on a terminal only
+        job_progress = job.progress
+        job.progress = lambda fraction: bar.fraction(fraction) and job_progress(fraction)
+        job.run()
     if job.error or job.result is None:
         raise BuildFailed(job.error or "tracking gave no result")
     line = track_ops.finish(context, job)
@@ -255,7 +268,7 @@ def _child_argv(args, take: Path, out_dir: Path) -> list[str]:
     """`build` arguments for one take of a folder: the folder's options with this take's paths."""
     parser = argparse.ArgumentParser(add_help=False)
     add_arguments(parser)
-    per_take = {"session", "out", "skeleton", "preview", "jobs", "timeout", "summary_json"}
+    per_take = {"session", "out", "skeleton", "preview", "jobs", "timeout", "summary_json", "scheduler", "no_dask"}
     argv = [str(take), "--out", str(out_dir / f"{take.stem}.blend"),
             "--summary-json", str(out_dir / f"{take.stem}.summary.json")]
     skeleton = next((take.with_suffix(ext) for ext in (".bvh", ".fbx") if take.with_suffix(ext).is_file()), None)
@@ -279,22 +292,24 @@ def _child_argv(args, take: Path, out_dir: Path) -> list[str]:
     return argv
 
 
-def child_command(argv: list[str]) -> list[str]:
+def child_command(argv: list[str], blender: str | None = None) -> list[str]:
     """The command that builds one take in a fresh process.
 
     With Python's bpy module: this Python, ``-m ropemocap_addon build``. Inside
-    a Blender binary (sys.executable is Blender's Python, which has no bpy):
-    the Blender binary in background mode, running the same CLI.
+    a Blender binary (sys.executable is Blender's Python, which has no bpy), or
+    given `blender` (a binary's path): that Blender in background mode, running the same CLI.
     """
-    import bpy
+    if blender is None:
+        import bpy
 
-    if not bpy.app.binary_path or Path(sys.executable).resolve() == Path(bpy.app.binary_path).resolve():
-        return [sys.executable, "-m", PACKAGE_DIR.name, "build", *argv]
+        blender = bpy.app.binary_path
+        if not blender or Path(sys.executable).resolve() == Path(blender).resolve():
+            return [sys.executable, "-m", PACKAGE_DIR.name, "build", *argv]
     code = (f"import sys, importlib; sys.path.insert(0, {str(PACKAGE_DIR.parent)!r}); "
             f"cli = importlib.import_module({PACKAGE_DIR.name!r} + '.core.cli'); "
             "sys.exit(cli.main(['build'] + sys.argv[sys.argv.index('--') + 1:]))"
             )
-    return [bpy.app.binary_path, "--background", "--factory-startup", "--python-expr", code, "--", *argv]
+    return [blender, "--background", "--factory-startup", "--python-expr", code, "--", *argv]
 
 
 def _run_child(take: Path, command: list[str], out_dir: Path, timeout) -> TakeSummary:
@@ -346,6 +361,13 @@ def build_folder(args) -> list[TakeSummary]:
         raise CommandError(f"{folder}: two takes would both be saved as {twins[0]}.blend "
                            f"({', '.join(t.name for t in takes if t.stem == twins[0])}): rename one")
     out_dir.mkdir(parents=True, exist_ok=True)
+    from . import batch_dask  # (no bpy, no dask until it connects)
+
+    if args.scheduler or (not args.no_dask and batch_dask.available()):
+        summaries = batch_dask.build_folder(args, [t.resolve() for t in takes], out_dir)
+        print(format_table(summaries))
+        print(f"summary: {out_dir / 'summary.csv'}")
+        return summaries
     print(f"building {len(takes)} takes from {folder}, {args.jobs} at a time", flush=True)
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         # child_command imports bpy: it must run here, in the main thread (bpy imported first from a
@@ -399,6 +421,8 @@ def write_summary_csv(summaries, path: Path) -> Path:
 
 def run(args) -> int:
     source = Path(args.session)
+    if args.scheduler and args.no_dask:
+        raise CommandError("--scheduler and --no-dask: give one (--scheduler runs the takes on Dask)")
     if source.is_dir():
         summaries = build_folder(args)
         failed = [s for s in summaries if s.status != "ok"]
@@ -410,6 +434,8 @@ def run(args) -> int:
         return 0
     if not source.is_file():
         raise CommandError(f"{source}: no such capture file or folder")
+    if args.scheduler:
+        raise CommandError("--scheduler builds a folder of takes on a cluster; for one take, leave it out")
     if Path(args.out).suffix.lower() != ".blend":
         raise CommandError(f"--out {args.out}: a single take is saved as a .blend file (give OUT.blend)")
     try:
