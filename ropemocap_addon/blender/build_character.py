@@ -42,3 +42,8 @@ def build(context, take, session: Session, result: TrackResult, options: dict, *
                                     take_collection=take, bake=empties.should_bake(session.n_frames))
         ob["ropemocap_trajectory"] = c
     return coll, len(groups), int(np.count_nonzero(track == -1))
+
+
+def remove(take) -> int:
+    """Delete the take's character objects (the panel's Character Empties switched off)."""
+    return tags.remove_owned(ROLES, take)

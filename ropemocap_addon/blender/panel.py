@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import raw_take, rope_ends, tags, timeline
+from . import correction_ops, gap_view, raw_take, rope_ends, tags, timeline
 from .track_ops import MIN_ROPE_MARKERS
 
 #: what the labels of these panels must fit in at Blender's default sidebar width (220 px at UI scale 1,
@@ -187,6 +187,39 @@ class ROPEMOCAP_PT_results(_RopeMocapPanel, bpy.types.Panel):
         op = row.operator("ropemocap.jump_to_gap", text="Next Gap", icon='TRIA_RIGHT')
         op.previous = False
         layout.operator("ropemocap.select_invented", icon='KEYFRAME')
+        layout.prop(props, "show_gap_view")
+        gap_view.draw_panel(layout, props.take)
+
+
+class ROPEMOCAP_PT_corrections(_RopeMocapPanel, bpy.types.Panel):
+    bl_label = "Corrections"
+    bl_parent_id = "ROPEMOCAP_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return len(context.scene.ropemocap.results) > 0
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.ropemocap
+        col = layout.column(align=True)
+        col.operator("ropemocap.swap_traces", icon='UV_SYNC_SELECT')
+        col.operator("ropemocap.assign_fragment", text="Assign Marker to Trace", icon='LINKED').action = "ASSIGN"
+        col.operator("ropemocap.assign_fragment", text="Take Marker off Rope", icon='UNLINKED').action = "UNASSIGN"
+        col.operator("ropemocap.delete_samples", text="Not Observed Here", icon='X')
+        layout.operator("ropemocap.retrack_from_frame", icon='FILE_REFRESH')
+        lines = correction_ops.corrections_of(props.take)
+        row = layout.row(align=True)
+        row.prop(props, "show_corrections", text=f"{len(lines)} corrections",
+                 icon='DISCLOSURE_TRI_DOWN' if props.show_corrections else 'DISCLOSURE_TRI_RIGHT', emboss=False)
+        if props.show_corrections:
+            col = layout.column(align=True)
+            for text in lines[-12:]:
+                col.label(text=text)
+        row = layout.row(align=True)
+        row.operator("ropemocap.export_corrections", text="Export", icon='EXPORT')
+        row.operator("ropemocap.import_corrections", text="Import", icon='IMPORT')
+        row.operator("ropemocap.clear_corrections", text="Clear", icon='TRASH')
 
 
 classes = (
@@ -197,4 +230,5 @@ classes = (
     ROPEMOCAP_PT_parameters,
     ROPEMOCAP_PT_track,
     ROPEMOCAP_PT_results,
+    ROPEMOCAP_PT_corrections,
 )

@@ -174,6 +174,13 @@ class ROPEMOCAP_PG_scene(bpy.types.PropertyGroup):
                                  description="Character trajectories found in the last run")
     noise_points: IntProperty(name="Noise Points", description="Points that were neither rope nor character")
     last_report: StringProperty(name="Last Run", description="What the last Track Rope did")
+    show_gap_view: BoolProperty(
+        name="Gap View", default=True,
+        description="Draw a bar per rope trace along the bottom of the Timeline and Dope Sheet: orange where its "
+                    "marker was seen, red where the tracker invented it, green where you corrected it (click a "
+                    "bar to go there)")
+    show_corrections: BoolProperty(name="List Corrections", default=False,
+                                   description="List the take's corrections in the panel")
 
 
 

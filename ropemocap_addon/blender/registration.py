@@ -18,6 +18,8 @@ MODULES = [
     "raw_take",
     "track_ops",
     "autodetect_ops",
+    "correction_ops",
+    "gap_view",
     "panel",
     "export_ops",
     "recombine_ops",

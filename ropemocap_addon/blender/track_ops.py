@@ -17,6 +17,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty
 
+from ..core import corrections
 from ..core.errors import CommandError
 from ..core.tracker import chain
 from ..core.tracker.api import INVENTED, RopeSelection, TrackParams
@@ -24,9 +25,11 @@ from . import (
     anim_keys,
     build_character,
     build_rope,
+    gap_view,
     marker_slots,
     properties,
     raw_take,
+    result_store,
     session_store,
     stage,
     tags,
@@ -219,6 +222,7 @@ class TrackJob:
         self.result = None
         self.error = None
         self.cancelled = False
+        self.warnings: list[str] = []
 
     def progress(self, fraction):
         self.fraction = float(fraction)
@@ -300,24 +304,47 @@ def _take_extent(session, result, options):
 
 
 def finish(context, job: TrackJob) -> str:
-    """Build the rope (and character) objects from a finished job; returns the report line."""
-    props = context.scene.ropemocap
+    """Build the rope (and character) objects from a finished job; returns the report line.
+
+    The tracker's result is stored with the take (result_store) and the take's stored corrections are
+    applied to it: the scene shows the corrected rope. Corrections that no longer fit the new run (another
+    selection of the rope) are kept, not applied, and said so in `job.warnings`."""
     take = bpy.data.collections.get(job.take_name)
     if not tags.is_take(take):
         raise UserError(f"the take '{job.take_name}' was removed or renamed while tracking: track it again")
     result = job.result
-    # first, so a long take never holds its raw keys and the new ones at once (raw_take.py: they weigh)
-    raw_take.hide(take)
-    build_rope.build(context, take, result, job.options, radius=props.rope_radius,
+    result_store.save_result(take, result)
+    fixes = result_store.load_corrections(take)
+    if fixes:
+        try:
+            result = corrections.apply(job.session, result, fixes,
+                                       source=f"the corrections stored with take '{take.name}'")
+        except corrections.CorrectionError as exc:
+            job.warnings.append(f"{len(fixes)} stored correction(s) were not applied to this run ({exc}); they are "
+                                "kept: clear them or track with the rope selection they were made for")
+    return show_result(context, take, job.session, job.options, result, raw=job.result)
+
+
+def show_result(context, take, session, options, result, *, raw=None, hide_raw: bool = True) -> str:
+    """Build (or update) the take's rope, character and stage for `result` and fill the panel's results;
+    returns the report line. `raw`: the tracker's result before the corrections (the gap view shows where
+    they differ). `hide_raw`: remove the raw marker empties first (a correction keeps them, the animator
+    may be picking fragments among them)."""
+    props = context.scene.ropemocap
+    if hide_raw:  # first, so a long take never holds its raw keys and the new ones at once (raw_take.py)
+        raw_take.hide(take)
+    build_rope.build(context, take, result, options, radius=props.rope_radius,
                      resolution=props.curve_resolution, length_m=props.rope_length)
     n_char = noise = 0
     if props.build_character:
-        _coll, n_char, noise = build_character.build(context, take, job.session, result, job.options)
+        _coll, n_char, noise = build_character.build(context, take, session, result, options)
     else:
-        tags.remove_owned(build_character.ROLES, take)
-    stage.build(context, take, _take_extent(job.session, result, job.options))
-    _markers_in_trace_order(props, job.session, result)
+        build_character.remove(take)
+    stage.build(context, take, _take_extent(session, result, options))
+    _markers_in_trace_order(props, session, result)
+    gap_view.store_spans(_trace_objects(take), raw, result, options)
     percent, longest = build_rope.trace_stats(result)
+    active = props.results_index
     properties.clear_results(props)
     for j, ob in enumerate(_trace_objects(take)):
         item = props.results.add()
@@ -325,6 +352,7 @@ def finish(context, job: TrackJob) -> str:
         item.invented_percent = float(percent[j])
         item.longest_gap = int(longest[j])
         item.trace_object = ob
+    props.results_index = min(active, max(0, len(props.results) - 1))
     total = float((result.rope_status == INVENTED).mean() * 100.0) if result.rope_status.size else 0.0
     props.tracked_frames = len(result.frame_numbers)
     props.invented_percent = total
@@ -374,6 +402,8 @@ class ROPEMOCAP_OT_track_rope(bpy.types.Operator):
             self.report({'ERROR'}, f"building the rope failed ({type(exc).__name__}: {exc}); please report this")
             return {'CANCELLED'}
         context.scene.frame_set(context.scene.frame_current)
+        for warning in job.warnings:
+            self.report({'WARNING'}, warning)
         for note in getattr(job.result, "notes", []):
             self.report({'INFO'}, f"tracker: {note}")
         self.report({'INFO'}, line)

@@ -446,3 +446,64 @@ def repair_touched(session, result: TrackResult, touched: np.ndarray) -> None:
     repair_gaps(arrays, np.asarray(result.rest_spacing, dtype=np.float64), dynamics=dynamics, character=character)
     redo = (result.rope_status == INVENTED) & touched[None, :]
     result.rope[redo] = arrays.pos[redo]
+
+
+# --- tracking again from a frame on ---------------------------------------------------------------------------
+
+def frames_from(session, k: int):
+    """The take's frames k..F-1 as a Session of their own (point indices shifted by offsets[k])."""
+    o = int(session.offsets[k])
+    return replace(session, points=session.points[o:], offsets=session.offsets[k:] - o,
+                   frame_numbers=session.frame_numbers[k:],
+                   fragment_ids=None if session.fragment_ids is None else session.fragment_ids[o:],
+                   warnings=[])
+
+
+def retrack_from(session, result: TrackResult, k: int, params=None, progress=None) -> TrackResult:
+    """Track frames k..F-1 again (both directions offline, within that range), started from the traces'
+    points at frame index k, and splice them after `result`'s frames 0..k-1 (a new result; the stored
+    corrections are for the caller to apply again). Every trace must be observed at k (the new run is
+    initialised from those points); CorrectionError otherwise, naming the frames where all are."""
+    from .tracker import track
+    from .tracker.api import RopeSelection
+
+    r = result.n_traces
+    here = result.rope_point_index[k]
+    if np.any(here < 0):
+        missing = ", ".join(str(j + 1) for j in np.flatnonzero(here < 0)[:6])
+        all_seen = np.flatnonzero((result.rope_status == OBSERVED).all(axis=1))
+        hint = ""
+        if len(all_seen):
+            near = all_seen[np.argsort(np.abs(all_seen - k), kind="stable")[:1]]
+            hint = (" (the nearest frame where every trace is seen: capture frame "
+                    f"{int(session.frame_numbers[near[0]])})")
+        raise CorrectionError(f"trace(s) {missing} have no real marker at capture frame "
+                              f"{int(session.frame_numbers[k])}: re-tracking starts from every trace's marker, go to "
+                              f"a frame where all are seen{hint}")
+    o = int(session.offsets[k])
+    part = frames_from(session, k)
+
+    new = track(part, RopeSelection(kind="points", point_indices=here - o), int(session.frame_numbers[k]), params,
+                progress=progress)
+    if new.n_traces != r:
+        raise CorrectionError(f"re-tracking from capture frame {int(session.frame_numbers[k])} kept {new.n_traces} of "
+                              f"the {r} traces: use the default method (it keeps every marker)")
+    start = new.rope_point_index[0]
+    old_trace = {int(p): j for j, p in enumerate(here)}
+    perm = np.array([old_trace.get(int(p) + o, -1) for p in start])  # new trace i is old trace perm[i]
+    if np.any(perm < 0) or len(set(perm.tolist())) != r:
+        raise CorrectionError("re-tracking lost a trace at its first frame: track the whole take again")
+    inv = np.argsort(perm)  # old trace j is new trace inv[j]
+    pos, status, pidx = result.rope.copy(), result.rope_status.copy(), result.rope_point_index.copy()
+    pos[k:] = new.rope[:, inv]
+    status[k:] = new.rope_status[:, inv]
+    tail = new.rope_point_index[:, inv]
+    pidx[k:] = np.where(tail >= 0, tail + o, -1)
+    point_trace = result.point_trace.copy()
+    point_trace[o:] = np.where(new.point_trace >= 0, perm[np.maximum(new.point_trace, 0)], -1)
+    point_track = result.point_track.copy()
+    shift = int(result.point_track[:o].max(initial=-1)) + 1
+    point_track[o:] = np.where(new.point_track >= 0, new.point_track + shift, new.point_track)
+    return replace(result, rope=pos, rope_status=status, rope_point_index=pidx, point_trace=point_trace,
+                   point_track=point_track, timings={**result.timings, "retrack": new.timings.get("total", 0.0)},
+                   notes=[*result.notes, f"re-tracked from capture frame {int(session.frame_numbers[k])}"])

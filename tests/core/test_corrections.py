@@ -235,3 +235,24 @@ def test_track_command_refuses_a_bad_corrections_file_in_one_line(tmp_path, caps
     err = capsys.readouterr().err.strip()
     assert rc != 0 and "\n" not in err and str(bad) in err and "not a corrections file" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_retrack_from_a_frame_keeps_the_earlier_frames_and_the_trace_order(tracked):
+    session, truth, result = tracked
+    all_seen = np.flatnonzero((result.rope_status == OBSERVED).all(axis=1))
+    k = int(all_seen[all_seen > session.frame_index(truth.idle_frame) + 40][0])
+    again = cx.retrack_from(session, result, k)
+    np.testing.assert_array_equal(again.rope_point_index[:k], result.rope_point_index[:k])
+    np.testing.assert_array_equal(again.rope[:k], result.rope[:k])
+    np.testing.assert_array_equal(again.rope_point_index[k], result.rope_point_index[k])
+    # the new frames follow the same markers (the true marker of each trace agrees with the first run's)
+    before, after = marker_of(truth, result)[k:], marker_of(truth, again)[k:]
+    both = (before >= 0) & (after >= 0)
+    assert np.mean(before[both] == after[both]) > 0.99
+    o = session.offsets[k]
+    rope_pts = np.flatnonzero(again.point_trace[o:] >= 0) + o
+    assert (again.point_track[rope_pts] == -2).all()
+    k_unseen = np.flatnonzero(~(result.rope_status == OBSERVED).all(axis=1))
+    if len(k_unseen):
+        with pytest.raises(cx.CorrectionError, match="go to a frame where all are seen"):
+            cx.retrack_from(session, result, int(k_unseen[0]))
