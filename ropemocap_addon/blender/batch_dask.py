@@ -30,8 +30,10 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
+import signal
 import sys
 import time
+from collections import deque
 from pathlib import Path
 
 from ..core import progress
@@ -40,8 +42,12 @@ from . import batch
 
 #: attempts of one take at most (the first and one retry after its worker died)
 MAX_ATTEMPTS = 2
-#: how often the client looks at its tasks (seconds; the bar's running count is asked of the scheduler)
-POLL_SECONDS = 0.5
+#: submissions of one take at most (the scheduler gives up on a task whose workers die while it waits too)
+MAX_SUBMITS = 3
+#: how often the client looks at its tasks (seconds)
+POLL_SECONDS = 0.1
+#: how often the client asks the scheduler how many threads its workers have (seconds)
+SLOTS_SECONDS = 2.0
 #: the worker's build process gets SIGKILL when the worker dies (prctl PR_SET_PDEATHSIG, Linux; elsewhere
 #: it just runs the command). argv: PARENT_PID COMMAND...
 _DIE_WITH_PARENT = (
@@ -117,6 +123,13 @@ def _workers_note(died: list[str], last: str | None) -> str:
     return "; ".join([f"{w} (died)" for w in died] + ([last] if last else []))
 
 
+def dask_setup(worker) -> None:
+    """A LocalCluster worker's preload. A terminal's Ctrl+C reaches the client's whole process group:
+    the local workers (and the take processes they start, which inherit it) leave it to the client,
+    which cancels and stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 # --- on the client ------------------------------------------------------------------------------
 
 
@@ -134,9 +147,10 @@ def connect(args):
     env = {"PYTHONPATH": os.pathsep.join([str(batch.PACKAGE_DIR.parent)]
                                          + [p for p in [os.environ.get("PYTHONPATH")] if p])}
     with dask.config.set({"distributed.scheduler.allowed-failures": MAX_ATTEMPTS - 1,
+                          "distributed.scheduler.worker-saturation": 1.0,  # a take is long: none queued on a worker
                           "distributed.worker.daemon": False}):
         cluster = LocalCluster(n_workers=args.jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None, env=env, silence_logs=40)
+                               dashboard_address=None, env=env, silence_logs=40, preload=[__name__])
         return Client(cluster), cluster
 
 
@@ -152,33 +166,52 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
     where = args.scheduler or f"a local cluster of {args.jobs} worker process{'es' if args.jobs > 1 else ''}"
     print(f"building {len(takes)} takes from {args.session} on {where}", flush=True)
     futures = {}
-    for take in takes:
-        argv = batch._child_argv(args, take, out_dir)
-        future = client.submit(run_take, str(take), argv, str(out_dir), args.timeout, str(ledger),
-                               key=f"ropemocap-build-{take.stem}-{run_id}", pure=False)
+    submitted: dict[Path, int] = {}
+
+    def submit(take):
+        submitted[take] = submitted.get(take, 0) + 1
+        future = client.submit(run_take, str(take), batch._child_argv(args, take, out_dir), str(out_dir),
+                               args.timeout, str(ledger), key=f"ropemocap_build-{run_id}-{take.stem}-{submitted[take]}",
+                               pure=False)
         futures[future] = take
+        return future
+
+    # The takes wait here, not on the scheduler: as many in flight as the cluster has threads, so a
+    # worker that dies takes only its running take with it, and Ctrl+C finds the rest not submitted.
+    queue = deque(takes)
+    in_flight: set = set()
     summaries: dict[Path, batch.TakeSummary] = {}
-    pending = set(futures)
     failed = 0
+    slots, slots_asked = _slots(client), time.monotonic()
     bar = progress.bar(total=len(takes), desc="build", unit="take")
     try:
-        while pending:
-            time.sleep(POLL_SECONDS)  # (distributed's wait(timeout=) raises rather than returning)
-            done = {f for f in pending if f.done()}
-            pending -= done
+        while queue or in_flight:
+            if time.monotonic() - slots_asked > SLOTS_SECONDS:  # workers come and go
+                slots, slots_asked = _slots(client), time.monotonic()
+            while queue and len(in_flight) < slots:
+                in_flight.add(submit(queue.popleft()))
+            time.sleep(POLL_SECONDS)
+            done = {f for f in in_flight if f.done()}
+            in_flight -= done
+            finished = 0
             for future in done:
                 take = futures[future]
                 summary = _outcome(future, take, ledger, KilledWorker)
+                if summary is None and submitted[take] < MAX_SUBMITS:  # lost with a worker before it ran
+                    queue.appendleft(take)
+                    continue
+                summary = summary or _lost(take, ledger)
                 summaries[take] = summary
                 failed += summary.status != "ok"
+                finished += 1
                 retried = f", attempt {summary.attempts}: {summary.workers}" if summary.attempts > 1 else ""
                 bar.write(f"  {summary.take}: {summary.status} ({summary.seconds:.1f} s{retried})")
-            bar.update(len(done), running=_running(client, pending), failed=failed)
+            if done:
+                bar.update(finished, running=len(in_flight), failed=failed)
     except KeyboardInterrupt:
         bar.close()
-        client.cancel(list(pending))  # queued tasks never start; running ones: see below
-        for future in pending:
-            take = futures[future]
+        client.cancel(list(in_flight))  # not started: never will; running: see the module docstring
+        for take in [futures[f] for f in in_flight] + list(queue):
             ran = _attempts(ledger, take.stem)
             summaries[take] = batch.TakeSummary(
                 take=take.stem, attempts=len(ran), workers=_workers_note([], ran[-1] if ran else None),
@@ -186,7 +219,7 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
                                                     else "cancelled; still running on its worker"))
         _close(client, cluster)
         if cluster is not None:  # its workers are gone: what they were saving is not a .blend
-            for future in pending:
+            for future in in_flight:
                 (out_dir / f"{futures[future].stem}.blend@").unlink(missing_ok=True)
         _finish(summaries, takes, out_dir, ledger)
         print(f"interrupted: {sum(s.status.startswith('cancelled') for s in summaries.values())} of "
@@ -199,26 +232,30 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
     return [summaries[t] for t in takes]
 
 
-def _outcome(future, take: Path, ledger: Path, killed_worker) -> batch.TakeSummary:
-    """A finished task's summary; a task that raised (its workers all died, a lost worker) as a failed one."""
+def _outcome(future, take: Path, ledger: Path, killed_worker) -> batch.TakeSummary | None:
+    """A finished task's summary; a task that raised as a failed one; None when the scheduler gave up on it
+    (KilledWorker) with fewer than MAX_ATTEMPTS runs started: its workers died while it waited on them."""
     try:
         return future.result()
     except killed_worker:
-        ran = _attempts(ledger, take.stem)
-        return batch.TakeSummary(take=take.stem, attempts=len(ran), workers=_workers_note(ran, None),
-                                 status=f"failed: the worker building it died {len(ran)} times; not tried again")
+        return None if len(_attempts(ledger, take.stem)) < MAX_ATTEMPTS else _lost(take, ledger)
     except Exception as exc:  # noqa: BLE001 - whatever the cluster raised is this take's failure, reported
         return batch.TakeSummary(take=take.stem, attempts=len(_attempts(ledger, take.stem)),
                                  status=f"failed: {type(exc).__name__}: {exc}")
 
 
-def _running(client, pending) -> int:
-    """How many of `pending` are running on a worker now (asked of the scheduler)."""
-    keys = {f.key for f in pending}
+def _lost(take: Path, ledger: Path) -> batch.TakeSummary:
+    ran = _attempts(ledger, take.stem)
+    return batch.TakeSummary(take=take.stem, attempts=len(ran), workers=_workers_note(ran, None),
+                             status=f"failed: the worker building it died {len(ran)} times; not tried again")
+
+
+def _slots(client) -> int:
+    """The cluster's threads now (at least 1: with no worker yet, one take waits on the scheduler)."""
     try:
-        return sum(1 for ks in client.processing().values() for k in ks if k in keys)
-    except Exception:  # noqa: BLE001 - a count for the bar only
-        return 0
+        return max(1, sum(client.nthreads().values()))
+    except Exception:  # noqa: BLE001 - the scheduler busy or gone: go on with one
+        return 1
 
 
 def _close(client, cluster) -> None:
