@@ -27,6 +27,7 @@ in threads, and bpy must not be imported first off the main thread.
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 import shutil
@@ -161,7 +162,7 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
     run_id = secrets.token_hex(4)
     ledger = out_dir / f".ropemocap-attempts-{run_id}"
     ledger.mkdir(parents=True)
-    started = time.perf_counter()
+    started, started_wall = time.perf_counter(), time.time()
     client, cluster = connect(args)
     where = args.scheduler or f"a local cluster of {args.jobs} worker process{'es' if args.jobs > 1 else ''}"
     print(f"building {len(takes)} takes from {args.session} on {where}", flush=True)
@@ -180,6 +181,11 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
     # worker that dies takes only its running take with it, and Ctrl+C finds the rest not submitted.
     queue = deque(takes)
     in_flight: set = set()
+
+    def refill(slots):
+        while queue and len(in_flight) < slots:
+            in_flight.add(submit(queue.popleft()))
+
     summaries: dict[Path, batch.TakeSummary] = {}
     failed = 0
     slots, slots_asked = _slots(client), time.monotonic()
@@ -188,8 +194,7 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
         while queue or in_flight:
             if time.monotonic() - slots_asked > SLOTS_SECONDS:  # workers come and go
                 slots, slots_asked = _slots(client), time.monotonic()
-            while queue and len(in_flight) < slots:
-                in_flight.add(submit(queue.popleft()))
+            refill(slots)
             time.sleep(POLL_SECONDS)
             done = {f for f in in_flight if f.done()}
             in_flight -= done
@@ -207,17 +212,18 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
                 retried = f", attempt {summary.attempts}: {summary.workers}" if summary.attempts > 1 else ""
                 bar.write(f"  {summary.take}: {summary.status} ({summary.seconds:.1f} s{retried})")
             if done:
+                refill(slots)
                 bar.update(finished, running=len(in_flight), failed=failed)
     except KeyboardInterrupt:
         bar.close()
         client.cancel(list(in_flight))  # not started: never will; running: see the module docstring
+        _close(client, cluster)
         for take in [futures[f] for f in in_flight] + list(queue):
             ran = _attempts(ledger, take.stem)
-            summaries[take] = batch.TakeSummary(
+            summaries[take] = _finished_meanwhile(take, out_dir, started_wall, ran) or batch.TakeSummary(
                 take=take.stem, attempts=len(ran), workers=_workers_note([], ran[-1] if ran else None),
                 status="cancelled" if not ran else ("cancelled while running" if cluster is not None
                                                     else "cancelled; still running on its worker"))
-        _close(client, cluster)
         if cluster is not None:  # its workers are gone: what they were saving is not a .blend
             for future in in_flight:
                 (out_dir / f"{futures[future].stem}.blend@").unlink(missing_ok=True)
@@ -242,6 +248,19 @@ def _outcome(future, take: Path, ledger: Path, killed_worker) -> batch.TakeSumma
     except Exception as exc:  # noqa: BLE001 - whatever the cluster raised is this take's failure, reported
         return batch.TakeSummary(take=take.stem, attempts=len(_attempts(ledger, take.stem)),
                                  status=f"failed: {type(exc).__name__}: {exc}")
+
+
+def _finished_meanwhile(take: Path, out_dir: Path, since: float, ran: list[str]) -> batch.TakeSummary | None:
+    """The summary a take's process wrote in this run before the client stopped (built, not yet reported)."""
+    path = out_dir / f"{take.stem}.summary.json"
+    try:
+        if not ran or path.stat().st_mtime < since:
+            return None
+        summary = batch.TakeSummary(**json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError, TypeError):
+        return None
+    summary.attempts, summary.workers = len(ran), _workers_note(ran[:-1], ran[-1])
+    return summary
 
 
 def _lost(take: Path, ledger: Path) -> batch.TakeSummary:
