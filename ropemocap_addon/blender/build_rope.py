@@ -26,7 +26,7 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core.tracker.api import INVENTED, TrackResult
-from . import anim_keys, empties, palette, rope_ends, rope_nodes, tags, timeline
+from . import anim_keys, empties, made, palette, rope_ends, rope_nodes, tags, timeline
 from .import_session import to_blender
 
 ROLES = ("rope", "rope_trace", "rope_curve", "rope_end", "rope_end_direction")
@@ -83,32 +83,83 @@ def rope_length(result: TrackResult, options: dict, typed_m: float = 0.0):
 
 def build(context, take, result: TrackResult, options: dict, *, radius=0.005, resolution=12, display_size=0.02,
           length_m: float = 0.0):
-    """Replace the take's rope objects with new ones for `result`; returns the "<take> Rope" collection.
+    """Make or update the take's rope objects for `result`; returns the "<take> Rope" collection.
+
+    A re-run updates the objects the last run made (made.py) in place: a trace empty keeps its name,
+    parent, children, constraints and collections and gets its new motion; the rope object keeps the
+    modifiers the user added; the collection keeps the user's objects. A user's copy of one of them is
+    left alone (its tags removed). Only objects the new result has no use for are deleted (traces beyond
+    its trace count).
 
     `options`: the take's import options (units, up_axis, scale, start_frame).
     `length_m`: the whole rope's length (0: measured, see :func:`rope_length`).
     """
-    tags.remove_owned(ROLES, take)
+    coll = _rope_collection(context, take)
+    old = made.registry(coll) if made.has_registry(coll) else _legacy_registry(take)
+    made.adopt_strays(take, OBJECT_ROLES, old.values())
     frames = timeline.scene_frames(result.frame_numbers, options["start_frame"])  # (F,)
     rope_blender = to_blender(result.rope, options).astype(np.float32)  # (F, R, 3)
-    coll = bpy.data.collections.new(f"{take.name} Rope")
-    tags.tag(coll, "rope", take)
-    context.scene.collection.children.link(coll)
-    traces = []
+    traces, entries = [], {}
     for j in range(result.n_traces):
         have = np.flatnonzero(np.all(np.isfinite(rope_blender[:, j]), axis=1))
-        ob = empties.animated_empty(trace_name(take.name, j), coll, have, rope_blender[have, j], frames,
-                                    display_type="SPHERE", size=display_size, role="rope_trace",
-                                    take_collection=take)
+        ob = old.pop(f"trace {j}", None)
+        if ob is None:
+            ob = empties.animated_empty(trace_name(take.name, j), coll, have, rope_blender[have, j], frames,
+                                        display_type="SPHERE", size=display_size, role="rope_trace",
+                                        take_collection=take)
+        else:
+            empties.animate(ob, have, rope_blender[have, j], frames, role="rope_trace", take_collection=take)
         ob["ropemocap_trace"] = j
         if len(have):
             _key_status(ob, have, result.rope_status[have, j], frames)
         traces.append(ob)
+        entries[f"trace {j}"] = ob
     if len(traces) >= 2:
         rest = np.asarray(result.rest_spacing, dtype=np.float64) * float(options["scale"])
-        _rope_object(context, take, coll, traces, rest, rope_length(result, options, length_m), radius=radius,
-                     resolution=resolution, display_size=display_size)
+        entries.update(_rope_object(context, take, coll, traces, rest, rope_length(result, options, length_m),
+                                    old, radius=radius, resolution=resolution, display_size=display_size))
+    made.remove([ob for ob in old.values() if ob not in entries.values()])
+    made.remember(coll, entries)
     return coll
+
+
+#: the object roles of the rope (the collection's role is "rope")
+OBJECT_ROLES = ("rope_trace", "rope_curve", "rope_end", "rope_end_direction")
+
+
+def _rope_collection(context, take):
+    """The take's "<take> Rope" collection: the one the last run made (with whatever the user put in it),
+    or a new one linked to the scene."""
+    for coll in tags.owned(bpy.data.collections, ["rope"], take):
+        return coll
+    coll = bpy.data.collections.new(f"{take.name} Rope")
+    tags.tag(coll, "rope", take)
+    context.scene.collection.children.link(coll)
+    return coll
+
+
+def _legacy_registry(take) -> dict:
+    """A file from before the registry: the first tagged object per key (the one with the expected name
+    first), so a copy the user made is not taken for the original."""
+    out = {}
+    objs = sorted(tags.owned(bpy.data.objects, OBJECT_ROLES, take), key=lambda ob: ob.name)
+    expected = {trace_name(take.name, int(ob.get("ropemocap_trace", -1))) for ob in objs}
+    expected |= {rope_ends.end_name(take.name, side) for side in rope_ends.SIDES}
+    expected |= {f"{n} Direction" for n in list(expected)} | {f"{take.name} Rope Curve"}
+    objs.sort(key=lambda ob: ob.name not in expected)
+    for ob in objs:
+        role = tags.role_of(ob)
+        if role == "rope_trace" and "ropemocap_trace" in ob:
+            out.setdefault(f"trace {int(ob['ropemocap_trace'])}", ob)
+        elif role == "rope_end" and "ropemocap_end" in ob:
+            side = rope_ends.SIDES[int(ob["ropemocap_end"])]
+            if f"end {side}" not in out:
+                out[f"end {side}"] = ob
+                if ob.parent is not None and tags.role_of(ob.parent) == "rope_end_direction":
+                    out[f"end {side} direction"] = ob.parent
+        elif role == "rope_curve" and ob.type == 'MESH':
+            out.setdefault("curve", ob)
+    return out
 
 
 def knot_attributes(n_traces: int, rest) -> dict:
@@ -159,28 +210,46 @@ def _status_probes(rope, traces, n_knots):
         var.targets[0].data_path = '["ropemocap_invented"]'
 
 
-def _rope_object(context, take, coll, traces, rest, lengths, *, radius, resolution, display_size):
-    """The rope object: hooked knots [end A, traces, end B] and the Geometry Nodes tube.
-    `lengths`: (rope length, marked length), metres."""
-    ends = [rope_ends.make_end(take, coll, "A", traces[0], traces[1], display_size),
-            rope_ends.make_end(take, coll, "B", traces[-1], traces[-2], display_size)]
-    knots = [ends[0], *traces, ends[1]]
-    ob = bpy.data.objects.new(f"{take.name} Rope Curve", _rope_mesh(take, traces, rest))
-    tags.tag(ob, "rope_curve", take)
-    coll.objects.link(ob)
+def _end(take, coll, side, end_trace, next_trace, old, display_size):
+    """{key: object} of rope end `side` ("A"/"B"): the last run's end and direction objects, following
+    their new end markers, or new ones."""
+    end, direction = old.pop(f"end {side}", None), old.pop(f"end {side} direction", None)
+    if end is None or direction is None or end.parent != direction:
+        made.remove([ob for ob in (end, direction) if ob is not None])
+        end = rope_ends.make_end(take, coll, side, end_trace, next_trace, display_size)
+        direction = end.parent
+    else:
+        for name, target in (("On End Marker", end_trace), ("Along Rope", next_trace)):
+            if name in direction.constraints:
+                direction.constraints[name].target = target
+    return {f"end {side}": end, f"end {side} direction": direction}
+
+
+def _rope_object(context, take, coll, traces, rest, lengths, old, *, radius, resolution, display_size):
+    """{key: object} of the rope object and its ends: hooked knots [end A, traces, end B] and the Geometry
+    Nodes tube. The last run's rope object is kept (its new mesh swapped in, its modifiers updated, the
+    user's left where they are). `lengths`: (rope length, marked length), metres."""
+    entries = _end(take, coll, "A", traces[0], traces[1], old, display_size)
+    entries.update(_end(take, coll, "B", traces[-1], traces[-2], old, display_size))
+    knots = [entries["end A"], *traces, entries["end B"]]
+    mesh = _rope_mesh(take, traces, rest)
+    ob = old.pop("curve", None)
+    if ob is None:
+        ob = bpy.data.objects.new(f"{take.name} Rope Curve", mesh)
+        tags.tag(ob, "rope_curve", take)
+        coll.objects.link(ob)
+    else:
+        previous, ob.data = ob.data, mesh
+        if previous is not None and previous.users == 0:
+            bpy.data.meshes.remove(previous)
+    entries["curve"] = ob
     rope_ends.set_rope_length(ob, *lengths)
-    for end in ends:
+    for end in (entries["end A"], entries["end B"]):
         rope_ends.drive_extension(end, ob)
-    for k, target in enumerate(knots):
-        hook = ob.modifiers.new(f"Hook {target.name}", 'HOOK')
-        hook.object = target
-        hook.vertex_indices_set([k])
-        hook.matrix_inverse = Matrix.Identity(4)  # the knot sits at the origin: on its object exactly
-        hook.falloff_type = 'NONE'
-        hook.strength = 1.0
+    _rope_modifiers(ob, knots)
     _status_probes(ob, traces, len(knots))
     group = rope_nodes.rope_group()
-    mod = ob.modifiers.new(MODIFIER, 'NODES')
+    mod = ob.modifiers[MODIFIER]
     mod.node_group = group
     for name, value in (("Resolution", int(resolution)), ("Radius", float(radius)),
                         ("Rope Material", palette.material("rope")),
@@ -188,7 +257,35 @@ def _rope_object(context, take, coll, traces, rest, lengths, *, radius, resoluti
         mod[rope_nodes.input_identifier(group, name)] = value
     for mat in (palette.material("rope"), palette.material("invented")):
         ob.data.materials.append(mat)  # so the material slots list them (the tube sets them per face)
-    return ob
+    return entries
+
+
+def _ours(modifier) -> bool:
+    return ((modifier.type == 'HOOK' and modifier.name.startswith("Hook "))
+            or (modifier.type == 'NODES' and modifier.name == MODIFIER))
+
+
+def _rope_modifiers(ob, knots) -> None:
+    """A Hook per knot, then the "Rope" Geometry Nodes modifier, first in the stack: the last run's updated
+    in place when there are as many, else made again and moved to the top; a modifier the user added keeps
+    its place after them."""
+    ours = [m for m in ob.modifiers if _ours(m)]
+    fits = (len(ours) == len(knots) + 1 and all(m.type == 'HOOK' for m in ours[:-1]) and ours[-1].type == 'NODES'
+            and [m.name for m in ob.modifiers[:len(ours)]] == [m.name for m in ours])
+    if not fits:
+        for m in ours:
+            ob.modifiers.remove(m)
+        ours = [ob.modifiers.new(f"Hook {target.name}", 'HOOK') for target in knots]
+        ours.append(ob.modifiers.new(MODIFIER, 'NODES'))
+        for i, m in enumerate(ours):
+            ob.modifiers.move(ob.modifiers.find(m.name), i)
+    for k, (hook, target) in enumerate(zip(ours[:-1], knots, strict=True)):
+        hook.name = f"Hook {target.name}"
+        hook.object = target
+        hook.vertex_indices_set([k])
+        hook.matrix_inverse = Matrix.Identity(4)  # the knot sits at the origin: on its object exactly
+        hook.falloff_type = 'NONE'
+        hook.strength = 1.0
 
 
 def apply_display(scene, *, radius: float, resolution: int) -> int:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from . import anim_keys, tags
+from . import anim_keys, made, tags
 
 #: takes longer than this many frames (about 3 minutes at 120 Hz) keep their marker empties' motion as
 #: baked samples, not keys (anim_keys.bake: a fifth of the memory, twice over, for the same playback)
@@ -98,6 +98,27 @@ def animated_empty(name, collection, frame_index, locations, scene_frames, *, di
     ob.empty_display_size = size
     tags.tag(ob, role, take_collection)
     collection.objects.link(ob)
+    return animate(ob, frame_index, locations, scene_frames, role=role, take_collection=take_collection,
+                   current_frame=current_frame, bake=bake)
+
+
+def animate(ob, frame_index, locations, scene_frames, *, role="marker", take_collection=None, current_frame=None,
+            bake=False):
+    """Key `ob` (an empty, new or made by an earlier run) to follow `locations` as :func:`animated_empty`
+    describes. The action an earlier run made for it is emptied and keyed again (one that something else
+    uses too, a user's copy of the object, is let go: :func:`release_action`). Emptied, not replaced:
+    removing the action and making a new one crashes Blender 4.2 at the scene evaluation after the next
+    undo step. Everything else about the
+    object (its name, parent, children, constraints, collections) is left as it is."""
+    adt = ob.animation_data
+    action = adt.action if adt is not None else None
+    if action is not None and action.users == 1 and tags.role_of(action) is not None:
+        curves = anim_keys.fcurves_of(ob)
+        for fc in list(curves):
+            curves.remove(fc)
+    else:
+        release_action(ob)
+    name = ob.name
     frames = np.asarray(scene_frames)[frame_index]
     f_vis, hidden = visibility_keys(frame_index, scene_frames)
     if len(frames):
@@ -114,3 +135,17 @@ def animated_empty(name, collection, frame_index, locations, scene_frames, *, di
     action = ob.animation_data.action
     tags.tag(action, role, take_collection)
     return ob
+
+
+def release_action(ob) -> None:
+    """Unassign `ob`'s action; delete it when nothing else uses it and the add-on made it, otherwise (a
+    user's copy of the object shares it) leave it to the user, untagged."""
+    adt = ob.animation_data
+    action = adt.action if adt is not None else None
+    if action is None:
+        return
+    adt.action = None
+    if action.users == 0 and tags.role_of(action) is not None:
+        bpy.data.actions.remove(action)
+    elif tags.role_of(action) is not None:
+        made.untag(action)

@@ -60,6 +60,8 @@ def store_spans(traces, raw, result, options) -> None:
         if len(r):
             last = frames[r[:, 1] - 1] + 1
             r = np.stack([frames[r[:, 0]], last, r[:, 2]], axis=1)
+        if SPANS in ob:  # (assigning an array of another length over an IDProperty array corrupts the heap:
+            del ob[SPANS]  # Blender 5.0.1 copies into the old buffer)
         ob[SPANS] = r.astype(np.int32).ravel()
 
 

@@ -41,6 +41,8 @@ def save_result(take, result: TrackResult) -> None:
     """Store `result` (the tracker's, uncorrected) for `take`, replacing the one stored before."""
     text = _text(take)
     f, r = result.rope_status.shape
+    for key in [k for k in text.keys() if k.startswith("_result_")]:
+        del text[key]  # an array assigned over one of another length corrupts the heap (Blender 5.0.1)
     text["_result_rope"] = np.ascontiguousarray(result.rope, dtype=np.float32).ravel()
     text["_result_status"] = result.rope_status.astype(np.int32).ravel()
     text["_result_pidx"] = result.rope_point_index.astype(np.int32).ravel()
