@@ -46,7 +46,7 @@ def name_after_bones(context, take, armature, markers, frames, max_residual_m: f
     markers: (G, C, 3) trajectory c's path (Blender metres, NaN where absent)
     at the scene frames `frames` (G,), the armature already aligned.
     """
-    markers = np.asarray(markers, dtype=np.float64)
+    markers = np.asarray(markers)  # float32 or float64, not copied (a long take's are hundreds of MB)
     frames = np.asarray(frames)
     seen = np.isfinite(markers).all(axis=2)  # (G, C)
     picks = []  # per trajectory: up to FRAMES_PER_MARKER of its frames, spread over them

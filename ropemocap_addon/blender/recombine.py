@@ -48,6 +48,7 @@ importer's start frame).
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,9 +57,9 @@ import numpy as np
 
 from ..core import align
 from ..core.session import UNIT_TO_METRES
-from . import anim_keys, hand_holds, name_markers, rope_ends, tags
+from . import anim_keys, empties, hand_holds, long_bvh, name_markers, rope_ends, tags
 from .hand_holds import Attachment, attach_rope_ends, find_rope_holds  # noqa: F401  (the recombine API)
-from .pose_sampling import object_paths, sample_bone_heads, sample_object_paths  # noqa: F401
+from .pose_sampling import evaluating_only, object_paths, sample_bone_heads, sample_object_paths  # noqa: F401
 
 SKELETON_EXTENSIONS = (".bvh", ".fbx")
 
@@ -172,50 +173,85 @@ def import_skeleton(context, filepath, *, global_scale: float = 1.0, axis_forwar
         raise SkeletonError(f"{path}: a skeleton must be a .bvh or .fbx file")
     scene = context.scene
     fps_before = (scene.render.fps, scene.render.fps_base)
-    before = set(bpy.data.objects)
     try:
-        if ext == ".bvh":
-            frame_time = read_bvh_frame_time(path)
-            if frame_time is None:
-                raise SkeletonError(f"{path}: the BVH has no 'Frame Time:' line; add one (seconds per frame)")
-            _ensure_importer("io_anim_bvh", bpy.ops.import_anim.bvh)
-            result = bpy.ops.import_anim.bvh(filepath=str(path), target='ARMATURE', global_scale=global_scale,
-                                             frame_start=1, use_fps_scale=False, update_scene_fps=False,
-                                             update_scene_duration=False, rotate_mode='NATIVE',
-                                             axis_forward=axis_forward, axis_up=axis_up)
-            skeleton_fps = 1.0 / frame_time
-            frame0 = 1
-        else:
-            _ensure_importer("io_scene_fbx", bpy.ops.import_scene.fbx)
-            result = bpy.ops.import_scene.fbx(filepath=str(path), global_scale=global_scale, use_anim=True,
-                                              anim_offset=0.0, axis_forward=axis_forward, axis_up=axis_up,
-                                              ignore_leaf_bones=False)
-            skeleton_fps = scene_fps(scene)  # the FBX importer set the scene to the file's rate
-            frame0 = 0
+        with _importing_alone(context):
+            if ext == ".bvh":
+                frame_time = read_bvh_frame_time(path)
+                if frame_time is None:
+                    raise SkeletonError(f"{path}: the BVH has no 'Frame Time:' line; add one (seconds per frame)")
+                _ensure_importer("io_anim_bvh", bpy.ops.import_anim.bvh)
+
+                def import_bvh(bvh):
+                    return _imported_armature(path, lambda: bpy.ops.import_anim.bvh(
+                        filepath=str(bvh), target='ARMATURE', global_scale=global_scale, frame_start=1,
+                        use_fps_scale=False, update_scene_fps=False, update_scene_duration=False,
+                        rotate_mode='NATIVE', axis_forward=axis_forward, axis_up=axis_up))
+
+                n_frames = long_bvh.frame_count(path)
+                if n_frames is not None and empties.should_bake(n_frames):
+                    # a long take: the importer a stretch at a time, the motion kept as baked samples
+                    armature = long_bvh.import_in_stretches(path, import_bvh, bake=True)
+                else:
+                    armature = import_bvh(path)
+                skeleton_fps = 1.0 / frame_time
+                frame0 = 1
+            else:
+                _ensure_importer("io_scene_fbx", bpy.ops.import_scene.fbx)
+                armature = _imported_armature(path, lambda: bpy.ops.import_scene.fbx(
+                    filepath=str(path), global_scale=global_scale, use_anim=True, anim_offset=0.0,
+                    axis_forward=axis_forward, axis_up=axis_up, ignore_leaf_bones=False))
+                skeleton_fps = scene_fps(scene)  # the FBX importer set the scene to the file's rate
+                frame0 = 0
     except RuntimeError as exc:  # Blender's importers raise RuntimeError with their report
         raise SkeletonError(f"{path}: Blender could not import it: {str(exc).strip()}") from None
+    except ValueError as exc:  # a BVH cut in stretches that does not hold together
+        raise SkeletonError(f"Blender could not import it: {exc}") from None
     finally:
         scene.render.fps, scene.render.fps_base = fps_before
-    if 'FINISHED' not in result:
-        raise SkeletonError(f"{path}: Blender's importer did not finish ({', '.join(result)})")
-    new = [ob for ob in bpy.data.objects if ob not in before]
-    armatures = [ob for ob in new if ob.type == 'ARMATURE']
-    if not armatures:
-        raise SkeletonError(f"{path}: the file holds no skeleton (no armature was imported)")
-    armature = max(armatures, key=lambda ob: len(ob.data.bones))
     armature[PROP_RATE] = float(skeleton_fps)
     armature[PROP_FRAME0] = frame0
     return armature, float(skeleton_fps)
 
 
+def _imported_armature(path, run_importer):
+    """Run one of Blender's importers; the armature it made (the one with the most bones)."""
+    before = set(bpy.data.objects)
+    result = run_importer()
+    if 'FINISHED' not in result:
+        raise SkeletonError(f"{path}: Blender's importer did not finish ({', '.join(result)})")
+    armatures = [ob for ob in bpy.data.objects if ob not in before and ob.type == 'ARMATURE']
+    if not armatures:
+        raise SkeletonError(f"{path}: the file holds no skeleton (no armature was imported)")
+    return max(armatures, key=lambda ob: len(ob.data.bones))
+
+
+@contextmanager
+def _importing_alone(context):
+    """While an importer runs: what it makes goes to the scene's own collection, and the take's
+    collections are out of the view layer. (Blender's importers update the view layer and set the
+    frame, which would evaluate the whole take, a copy of every action in it, for nothing.)"""
+    view_layer = context.view_layer
+    active = view_layer.active_layer_collection
+    view_layer.active_layer_collection = view_layer.layer_collection
+    try:
+        with evaluating_only(context.scene, []):
+            yield
+    finally:
+        view_layer.active_layer_collection = active
+
+
 # --- sampling -------------------------------------------------------------------------
 
 
+def _points(fc):
+    """An F-curve's keys, or its baked samples when it has no keys."""
+    return fc.keyframe_points if len(fc.keyframe_points) or not len(fc.sampled_points) else fc.sampled_points
+
+
 def action_frame_range(armature) -> tuple[int, int]:
-    """(first, last) integer frames the armature's keys span."""
-    frames = [kp.co.x for fc in anim_keys.fcurves_of(armature) for kp in (fc.keyframe_points[0],
-                                                                           fc.keyframe_points[-1])
-              if len(fc.keyframe_points)]
+    """(first, last) integer frames the armature's keys (or baked samples) span."""
+    frames = [p.co.x for fc in anim_keys.fcurves_of(armature) for points in (_points(fc),) if len(points)
+              for p in (points[0], points[-1])]
     if not frames:
         raise SkeletonError(f"the skeleton {armature.name} has no animation")
     return int(math.floor(min(frames) + 1e-6)), int(math.ceil(max(frames) - 1e-6))
@@ -231,8 +267,26 @@ def end_joints(armature) -> list[str]:
 
 
 def retime_action(armature, scale: float, shift: float) -> None:
-    """Move every key of the armature: frame x -> scale * x + shift (handles too)."""
+    """Move every key of the armature: frame x -> scale * x + shift (handles too).
+
+    Baked samples (a long take's, one per frame) stay one per whole frame:
+    moved as they are by a whole number of frames at the same rate, otherwise
+    made keys again, moved, and baked again at every whole frame they span
+    (the same line between the keys, LINEAR).
+    """
     for fc in anim_keys.fcurves_of(armature):
+        baked = not len(fc.keyframe_points) and len(fc.sampled_points)
+        if baked:
+            samples = fc.sampled_points
+            n = len(samples)
+            first = int(round(samples[0].co.x))
+            if scale == 1.0 and float(shift).is_integer():
+                xy = np.empty(2 * n, dtype=np.float32)
+                samples.foreach_get("co", xy)
+                xy[0::2] += shift
+                samples.foreach_set("co", xy)
+                continue
+            fc.convert_to_keyframes(first, first + n)
         points = fc.keyframe_points
         n = len(points)
         if n == 0:
@@ -243,6 +297,9 @@ def retime_action(armature, scale: float, shift: float) -> None:
             xy[0::2] = xy[0::2] * scale + shift
             points.foreach_set(prop, xy)
         fc.update()
+        if baked:
+            lo, hi = points[0].co.x, points[-1].co.x
+            anim_keys.bake([fc], math.ceil(lo - 1e-4), math.floor(hi + 1e-4))
 
 
 def align_skeleton(context, armature, markers, marker_names, *, capture_fps: float, first_frame: int,
@@ -269,7 +326,7 @@ def align_skeleton(context, armature, markers, marker_names, *, capture_fps: flo
     paths = sample_bone_heads(scene, armature, joints, import_frames)  # (S, J, 3)
     ratio = capture_fps / skeleton_fps
     on_grid = align.resample_paths(paths, skeleton_fps, capture_fps)  # sample i = import frame first + i/ratio
-    markers = np.asarray(markers, dtype=np.float64)
+    markers = np.asarray(markers)  # float32 or float64: a long take's markers are not copied
     try:
         if offset is None:
             found = align.find_offset(on_grid, markers)
@@ -323,6 +380,33 @@ def on_grid(frame_numbers, values) -> np.ndarray:
     values = np.asarray(values, dtype=np.float64)
     out = np.full((int(frame_numbers[-1] - frame_numbers[0]) + 1,) + values.shape[1:], np.nan)
     out[frame_numbers - frame_numbers[0]] = values
+    return out
+
+
+#: frames converted at once by :func:`blender_on_grid`
+GRID_BLOCK = 4096
+
+
+def blender_on_grid(frame_numbers, points, options: dict, overwrite: bool = False) -> np.ndarray:
+    """(F, ..., 3) a take's points in file units and axes -> (G, ..., 3) float32 Blender metres on the
+    take's contiguous grid (NaN on missing frame numbers), `options` the take's stored import options.
+
+    A ten-minute take's character set is (72,000, 300, 3): 260 MB in float32, and a whole-array float64
+    conversion makes four times that at once. So the frames go a block at a time; with `overwrite`, a
+    float32 `points` on a grid without missing frames is converted in place and returned.
+    """
+    from .import_session import to_blender
+
+    frame_numbers = np.asarray(frame_numbers, dtype=np.int64)
+    points = np.asarray(points)
+    rows = frame_numbers - frame_numbers[0]
+    n_grid = int(rows[-1]) + 1
+    if overwrite and points.dtype == np.float32 and n_grid == len(points):
+        out = points
+    else:
+        out = np.full((n_grid,) + points.shape[1:], np.nan, dtype=np.float32)
+    for lo in range(0, len(points), GRID_BLOCK):
+        out[rows[lo:lo + GRID_BLOCK]] = to_blender(points[lo:lo + GRID_BLOCK], options)
     return out
 
 
@@ -484,7 +568,8 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     ends = rope_end_objects(take)
     frames = grid_frames(session.frame_numbers, first_frame)
     first, last = action_frame_range(armature)
-    solved = (frames >= first) & (frames <= last)  # past its keys a skeleton stands still: no evidence there
+    # past its keys a skeleton stands still: no evidence there (frames are sorted: a slice, no copy)
+    solved = slice(int(np.searchsorted(frames, first)), int(np.searchsorted(frames, last, side="right")))
     named = name_markers.name_after_bones(context, take, armature, np.asarray(markers)[solved], frames[solved])
     if report is not None:
         report({'INFO'}, f"{len(named)} of {np.asarray(markers).shape[1]} character markers named after the bone "

@@ -71,12 +71,12 @@ def body_size(points, max_frames: int = 60) -> float:
     few cm apart on a body a metre across), and a stray point or a frame of
     a few hidden markers barely moves it.
     """
-    points = np.asarray(points, dtype=np.float64)
+    points = np.asarray(points)  # the frames used are converted, not the whole take
     if points.ndim != 3 or points.shape[0] == 0:
         return float("nan")
     rows = np.unique(np.linspace(0, points.shape[0] - 1, min(max_frames, points.shape[0])).round().astype(int))
     sizes = []
-    for frame in points[rows]:
+    for frame in points[rows].astype(np.float64):
         frame = frame[np.all(np.isfinite(frame), axis=1)]
         if len(frame) >= 3:
             sizes.append(np.median(np.linalg.norm(frame - np.median(frame, axis=0), axis=1)))
@@ -202,8 +202,28 @@ def _overlap(offsets, n_skel: int, n_capture: int) -> np.ndarray:
 
 
 #: find_offset's spectra are computed for as many markers at once as keep one spectrum under this many
-#: complex values (16 bytes each: 64 MB)
-MAX_SPECTRUM_VALUES = 4_000_000
+#: complex values (16 bytes each: 16 MB; a dozen such arrays are alive at once)
+MAX_SPECTRUM_VALUES = 1_000_000
+#: frames at a time when find_offset sums over every marker sample (no float64 copy of them all)
+STATS_BLOCK = 8192
+
+
+def _present_stats(markers, present):
+    """(3,) mean position and the standard deviation of every coordinate (all axes together) of the
+    present marker samples, in float64, a block of frames at a time."""
+    total, count = np.zeros(3), 0
+    for lo in range(0, markers.shape[0], STATS_BLOCK):
+        seen = markers[lo:lo + STATS_BLOCK][present[lo:lo + STATS_BLOCK]].astype(np.float64)
+        total += seen.sum(axis=0)
+        count += len(seen)
+    if count == 0:
+        return np.full(3, np.nan), float("nan")
+    centre = total / count
+    level, squares = centre.mean(), 0.0
+    for lo in range(0, markers.shape[0], STATS_BLOCK):
+        seen = markers[lo:lo + STATS_BLOCK][present[lo:lo + STATS_BLOCK]].astype(np.float64)
+        squares += float(((seen - level) ** 2).sum())
+    return centre, float(np.sqrt(squares / (3 * count)))
 
 
 def find_offset(joints, markers, *, min_overlap: float = 0.5, coverage: float = 0.5,
@@ -222,10 +242,13 @@ def find_offset(joints, markers, *, min_overlap: float = 0.5, coverage: float = 
     (:func:`refine_offset`; 0 turns this off). Its residual is measured as a
     plain mean distance. `offsets` restricts the search (e.g. one value: a
     manual override).
-    Raises ValueError when no offset has enough overlap and markers.
+    Raises ValueError when no offset has enough overlap and markers. Markers may be float32 (a long
+    take's are hundreds of megabytes): only those that can match are converted.
     """
     joints = np.asarray(joints, dtype=np.float64)
-    markers = np.asarray(markers, dtype=np.float64)
+    markers = np.asarray(markers)
+    if not np.issubdtype(markers.dtype, np.floating):
+        markers = markers.astype(np.float64)
     if joints.ndim != 3 or joints.shape[2] != 3 or markers.ndim != 3 or markers.shape[2] != 3:
         raise ValueError("joints must be (S, J, 3) and markers (F, M, 3)")
     n_skel, n_joints = joints.shape[:2]
@@ -237,7 +260,7 @@ def find_offset(joints, markers, *, min_overlap: float = 0.5, coverage: float = 
 
     present = np.all(np.isfinite(markers), axis=2)  # (F, M)
     # centre on the markers' mean so the squared sums below stay small (precision)
-    centre = np.nanmean(markers.reshape(-1, 3)[present.reshape(-1)], axis=0)
+    centre, marker_std = _present_stats(markers, present)
 
     if offsets is None:
         offsets = np.arange(-(n_skel - 1), n_cap, dtype=np.int64)
@@ -299,7 +322,7 @@ def find_offset(joints, markers, *, min_overlap: float = 0.5, coverage: float = 
     matches = seen_enough[best_marker[i_best]]
     best = int(offsets[i_best])
     # floor: a thousandth of the markers' spatial spread, so noise-free data does not divide by 0
-    floor = 1e-3 * float(np.nanstd(markers.reshape(-1, 3)[present.reshape(-1)])) + 1e-12
+    floor = 1e-3 * marker_std + 1e-12
     margin = _margin(costs, offsets, best, floor)
     if refine_window > 0 and len(offsets) > 1:
         best, candidates, spreads = refine_offset(joints, markers, best, matches, refine_window, offsets)
@@ -319,7 +342,7 @@ def distance_spread(joints, markers, offset: int, matches) -> float:
     offset this is only the capture noise. NaN when no frame has both.
     """
     return _spread(np.asarray(joints, dtype=np.float64),
-                   np.asarray(markers, dtype=np.float64)[:, np.asarray(matches, dtype=np.int64)], offset)
+                   np.asarray(markers)[:, np.asarray(matches, dtype=np.int64)].astype(np.float64), offset)
 
 
 def _spread(joints, matched, offset: int) -> float:
@@ -353,7 +376,7 @@ def refine_offset(joints, markers, offset: int, matches, window: int, allowed):
     allowed = np.asarray(allowed)
     lo, hi = offset - window, offset + window
     candidates = allowed[(allowed >= lo) & (allowed <= hi)]
-    matched = markers[:, np.asarray(matches, dtype=np.int64)]  # (F, J, 3), picked once
+    matched = np.asarray(markers)[:, np.asarray(matches, dtype=np.int64)].astype(np.float64)  # (F, J, 3), once
     spreads = np.array([_spread(joints, matched, int(d)) for d in candidates])
     if not np.any(np.isfinite(spreads)):
         return offset, candidates, spreads
@@ -366,14 +389,14 @@ def evaluate_offset(joints, markers, offset: int, matches) -> Alignment:
     joints (S, J, 3), markers (F, M, 3) NaN-padded, matches (J,) marker indices.
     """
     joints = np.asarray(joints, dtype=np.float64)
-    markers = np.asarray(markers, dtype=np.float64)
+    markers = np.asarray(markers)  # only the matched markers are converted
     matches = np.asarray(matches, dtype=np.int64)
     n_skel, n_cap = joints.shape[0], markers.shape[0]
     s0 = max(0, -offset)
     s1 = min(n_skel, n_cap - offset)
     if s1 <= s0:
         raise ValueError(f"offset {offset} leaves no frames in common")
-    pairs = markers[s0 + offset:s1 + offset][:, matches, :] - joints[s0:s1]  # (T, J, 3)
+    pairs = markers[s0 + offset:s1 + offset][:, matches, :].astype(np.float64) - joints[s0:s1]  # (T, J, 3)
     dist = np.linalg.norm(pairs, axis=2)  # (T, J), NaN where the marker is missing
     with warnings.catch_warnings():
         # a joint whose marker is missing in every common frame gets NaN, not a warning

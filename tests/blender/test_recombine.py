@@ -93,10 +93,17 @@ def import_trimmed(tmp_path, trim, skel_fps, capture_fps=120.0, n_frames=360):
     return recombine.import_skeleton(bpy.context, path, global_scale=0.01)
 
 
+@pytest.mark.parametrize("baked", [False, True])
 @pytest.mark.parametrize("trim, skel_fps", [(17, 120.0), (10, 60.0)])
-def test_bvh_offset_rate_and_residual(scene, tmp_path, trim, skel_fps):
+def test_bvh_offset_rate_and_residual(scene, tmp_path, trim, skel_fps, baked):
+    """Also with the action baked into samples, as a long take's skeleton is (retimed: samples stay one
+    per whole frame, moved as they are at the capture's rate, baked again at every frame at 60 fps)."""
+    from ropemocap_addon.blender import anim_keys
+
     markers, names, joints_cm = capture(360, 120.0, noise_cm=0.05)
     arm, fps = import_trimmed(tmp_path, trim, skel_fps)
+    if baked:
+        anim_keys.bake(anim_keys.fcurves_of(arm), *recombine.action_frame_range(arm))
     assert fps == pytest.approx(skel_fps)
     assert arm.type == 'ARMATURE' and {"Hips", "LeftHand", "RightFoot"} <= set(arm.data.bones.keys())
     result = recombine.align_skeleton(bpy.context, arm, markers, names, capture_fps=120.0, first_frame=1,
@@ -115,6 +122,36 @@ def test_bvh_offset_rate_and_residual(scene, tmp_path, trim, skel_fps):
         expected = units.file_to_blender(joints_cm[int(round(trim + i * step)), 1], "cm", "Y")
         np.testing.assert_allclose(hand, expected, atol=1e-4)
     assert arm[recombine.PROP_OFFSET] == pytest.approx(trim)
+    if baked:  # still samples, one a frame over what the keys span on the capture's clock
+        n_keys = len(range(trim, 360, int(step)))
+        for fc in anim_keys.fcurves_of(arm):
+            assert len(fc.keyframe_points) == 0 and len(fc.sampled_points) == (n_keys - 1) * step + 1
+            assert fc.sampled_points[0].co.x == 1 + trim
+
+
+def test_long_bvh_through_import_skeleton_is_baked_and_aligned(scene, tmp_path):
+    """A BVH longer than a long take's threshold comes in a stretch at a time, baked, and aligns as a short one."""
+    from ropemocap_addon.blender import anim_keys, empties
+
+    n_frames, trim = empties.BAKE_ABOVE_FRAMES + 400, 17
+    pos, yaw = root_motion(n_frames, 120.0)
+    path = tmp_path / "solved.bvh"
+    write_bvh(path, pos[trim:], yaw[trim:], 120.0)
+    arm, fps = recombine.import_skeleton(bpy.context, path, global_scale=0.01)
+    assert fps == pytest.approx(120.0)
+    for fc in anim_keys.fcurves_of(arm):
+        assert len(fc.keyframe_points) == 0 and len(fc.sampled_points) == n_frames - trim
+    assert recombine.action_frame_range(arm) == (1, n_frames - trim)
+    markers, names, _ = capture(n_frames, 120.0, noise_cm=0.05)
+    result = recombine.align_skeleton(bpy.context, arm, markers.astype(np.float32), names, capture_fps=120.0,
+                                      first_frame=1, skeleton_fps=fps)
+    assert result.offset == pytest.approx(trim)
+    assert result.matched_markers == ["Hand_m", "Foot_m"]
+    joints_cm = joint_world(pos, yaw)
+    for k in (trim, 5000, n_frames - 1):
+        scene.frame_set(1 + k)
+        hand = np.array(arm.matrix_world @ arm.pose.bones["LeftHand"].head)
+        np.testing.assert_allclose(hand, units.file_to_blender(joints_cm[k, 1], "cm", "Y"), atol=1e-4)
 
 
 def test_manual_offset_override(scene, tmp_path):
