@@ -239,11 +239,10 @@ def _character_markers(take, session, result, options):
     """(G, C, 3) character paths on the take's grid in Blender metres, and their empties' names."""
     from ..core.commands.export import character_dense
     from . import build_character, recombine
-    from .import_session import to_blender
 
-    dense = character_dense(session, result)  # (F, C, 3) file units
+    dense = character_dense(session, result)  # (F, C, 3) float32 file units
     names = [build_character.character_name(take.name, c) for c in range(dense.shape[1])]
-    return recombine.on_grid(session.frame_numbers, to_blender(dense, options)), names
+    return recombine.blender_on_grid(session.frame_numbers, dense, options, overwrite=True), names  # float32
 
 
 def _rope_end_paths(session, result, options):
