@@ -15,6 +15,8 @@ BENCHMARKS = {
     "ceiling": ("ropemocap_addon.core.bench.physics_ceiling",
                 "what the sample sessions' own physics can refill, knowing more than a capture"),
     "import": ("ropemocap_addon.blender.bench_import", "Blender import speed vs keyframe_insert (needs bpy)"),
+    "batch": ("ropemocap_addon.blender.bench_batch",
+              "build of 12 takes: --jobs 2 vs 1 and 2 Dask workers, takes/min and overhead (needs bpy, dask)"),
 }
 
 
