@@ -159,6 +159,9 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
     """Build `takes` as tasks on the cluster; the summaries in the takes' order. Ctrl+C: see the docstring."""
     from distributed import KilledWorker
 
+    if not available():
+        raise CommandError("--scheduler needs Dask distributed in this Python (pip install -r "
+                           "requirements-dev.txt); without it, --jobs N builds on this machine")
     run_id = secrets.token_hex(4)
     ledger = out_dir / f".ropemocap-attempts-{run_id}"
     ledger.mkdir(parents=True)
