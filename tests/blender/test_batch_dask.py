@@ -218,3 +218,19 @@ def test_scheduler_that_is_not_there(takes, tmp_path):
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "tcp://127.0.0.1:9: cannot connect" in proc.stderr and "dask scheduler" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_the_add_on_in_blender_needs_no_dask_nor_tqdm():
+    """Registered in Blender (the panel, the operators) with dask, distributed and tqdm made unimportable."""
+    code = ("import sys\n"
+            "for name in ('dask', 'distributed', 'tqdm'):\n"
+            "    sys.modules[name] = None\n"
+            "import bpy, ropemocap_addon\n"
+            "ropemocap_addon.register()\n"
+            "from ropemocap_addon.core import progress\n"
+            "assert not progress.bar(total=3, unit='take').shown\n"
+            "ropemocap_addon.unregister()\n"
+            "print('registered')\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
+                          env={**env(), "ROPEMOCAP_PROGRESS": "1"})
+    assert proc.returncode == 0 and "registered" in proc.stdout, proc.stderr
