@@ -148,8 +148,7 @@ def connect(args):
     env = {"PYTHONPATH": os.pathsep.join([str(batch.PACKAGE_DIR.parent)]
                                          + [p for p in [os.environ.get("PYTHONPATH")] if p])}
     with dask.config.set({"distributed.scheduler.allowed-failures": MAX_ATTEMPTS - 1,
-                          "distributed.scheduler.worker-saturation": 1.0,  # a take is long: none queued on a worker
-                          "distributed.worker.daemon": False}):
+                          "distributed.scheduler.worker-saturation": 1.0}):  # a take is long: none queued on a worker
         cluster = LocalCluster(n_workers=args.jobs, threads_per_worker=1, processes=True,
                                dashboard_address=None, env=env, silence_logs=40, preload=[__name__])
         return Client(cluster), cluster
@@ -164,9 +163,9 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
                            "requirements-dev.txt); without it, --jobs N builds on this machine")
     run_id = secrets.token_hex(4)
     ledger = out_dir / f".ropemocap-attempts-{run_id}"
-    ledger.mkdir(parents=True)
     started, started_wall = time.perf_counter(), time.time()
     client, cluster = connect(args)
+    ledger.mkdir(parents=True)
     where = args.scheduler or f"a local cluster of {args.jobs} worker process{'es' if args.jobs > 1 else ''}"
     print(f"building {len(takes)} takes from {args.session} on {where}", flush=True)
     futures = {}

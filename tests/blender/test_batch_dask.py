@@ -84,18 +84,19 @@ def take_children(take_names) -> dict[str, list]:
     return found
 
 
-def test_local_cluster_builds_the_good_takes_and_reports_the_broken_one(takes, tmp_path):
+@pytest.mark.parametrize("dask", [True, False], ids=["local-cluster", "no-dask"])
+def test_local_cluster_builds_the_good_takes_and_reports_the_broken_one(takes, tmp_path, dask):
     out = tmp_path / "out"
-    proc = subprocess.run(build_argv(takes, out, "--jobs", 2), cwd=REPO, capture_output=True, text=True,
-                          timeout=240, env=env())
+    proc = subprocess.run(build_argv(takes, out, "--jobs", 2, *([] if dask else ["--no-dask"])), cwd=REPO,
+                          capture_output=True, text=True, timeout=240, env=env())
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert "on a local cluster of 2 worker processes" in proc.stdout
+    assert ("on a local cluster of 2 worker processes" in proc.stdout) == dask
     rows = read_summary(out)
     assert set(rows) == {*GOOD, "broken"}
     for name in GOOD:
         assert rows[name]["status"] == "ok", rows[name]
         assert int(rows[name]["frames"]) == 180 and int(rows[name]["traces"]) >= 2
-        assert rows[name]["attempts"] == "1" and rows[name]["workers"].startswith("tcp://")
+        assert rows[name]["attempts"] == "1" and rows[name]["workers"].startswith("tcp://") == dask
         assert_blend(out / f"{name}.blend")
     assert rows["broken"]["status"].startswith("failed: ") and "broken.csv" in rows["broken"]["status"]
     assert sorted(p.name for p in out.glob("*.blend")) == [f"{n}.blend" for n in GOOD]
@@ -218,6 +219,7 @@ def test_scheduler_that_is_not_there(takes, tmp_path):
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "tcp://127.0.0.1:9: cannot connect" in proc.stderr and "dask scheduler" in proc.stderr
     assert "Traceback" not in proc.stderr
+    assert not list((tmp_path / "out").glob(".ropemocap-attempts-*"))  # nothing left behind
 
 
 def test_the_add_on_in_blender_needs_no_dask_nor_tqdm():
