@@ -236,3 +236,38 @@ def test_the_add_on_in_blender_needs_no_dask_nor_tqdm():
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
                           env={**env(), "ROPEMOCAP_PROGRESS": "1"})
     assert proc.returncode == 0 and "registered" in proc.stdout, proc.stderr
+
+
+def on_a_terminal(argv) -> tuple[int, str]:
+    """Run argv with a pseudo-terminal as stdin/stdout/stderr (80 x 24 by default); (exit code, all it drew)."""
+    import pty
+
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen(argv, cwd=REPO, stdin=follower, stdout=follower, stderr=follower, env=env())
+    os.close(follower)
+    drawn = b""
+    while True:
+        try:
+            chunk = os.read(leader, 65536)
+        except OSError:  # the terminal closed: the command ended
+            break
+        if not chunk:
+            break
+        drawn += chunk
+    os.close(leader)
+    return proc.wait(timeout=60), drawn.decode(errors="replace")
+
+
+def test_progress_bars_on_a_terminal(takes, tmp_path):
+    folder = tmp_path / "one"
+    folder.mkdir()
+    (folder / "t1.csv").write_bytes((takes / "t1.csv").read_bytes())
+    (folder / "broken.csv").write_bytes((takes / "broken.csv").read_bytes())
+    code, drawn = on_a_terminal(build_argv(folder, tmp_path / "out", "--jobs", 1))
+    assert code == 1, drawn
+    assert "build:" in drawn and "take/s" in drawn and "failed=1" in drawn and "\r" in drawn  # the client's bar
+    assert "t1: ok" in drawn and "1 of 2 takes failed" in drawn
+    code, drawn = on_a_terminal([sys.executable, "-m", "ropemocap_addon", "build", str(folder / "t1.csv"),
+                                 "--out", str(tmp_path / "t1.blend"), "--select-auto"])
+    assert code == 0, drawn
+    assert "build t1.csv: track:" in drawn and "%|" in drawn  # one take: the tracker's progress
