@@ -18,6 +18,8 @@ skeleton is ``<take>.bvh`` or ``<take>.fbx`` beside it when there is one. One
 bad take is reported and the others go on. A summary table (take, frames,
 traces, invented %, residual, time, status) is printed and written to
 ``OUT_DIR/summary.csv``; the exit code is 0 when every take was built, 1 otherwise.
+The takes are scheduled by Dask distributed (batch_dask.py: ``--jobs N`` a local cluster,
+``--scheduler`` a farm's; docs/batch.md), or with ``--no-dask`` by a thread pool here.
 """
 
 from __future__ import annotations
@@ -73,7 +75,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="how many frames the preview shows, spread over the take (default 6)")
     parser.add_argument("--preview-at", type=int, nargs="+", metavar="FRAME",
                         help="render these capture frame numbers instead (as in the file)")
-    parser.add_argument("--jobs", type=int, default=1, metavar="N", help="folder: takes built at once (default 1)")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="folder: takes built at once, by a local Dask cluster of N worker processes (default 1)")
     parser.add_argument("--timeout", type=float, metavar="S", help="folder: give up on a take after S seconds")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="folder: build the takes as tasks on this Dask scheduler's workers (docs/batch.md); "
