@@ -168,6 +168,8 @@ def build_folder(args, takes: list[Path], out_dir: Path) -> list[batch.TakeSumma
     ledger.mkdir(parents=True)
     where = args.scheduler or f"a local cluster of {args.jobs} worker process{'es' if args.jobs > 1 else ''}"
     print(f"building {len(takes)} takes from {args.session} on {where}", flush=True)
+    if args.scheduler and not client.nthreads():
+        print(f"  {args.scheduler} has no workers yet: waiting for them (dask worker {args.scheduler})", flush=True)
     futures = {}
     submitted: dict[Path, int] = {}
 
