@@ -23,6 +23,8 @@ SPANS = "ropemocap_spans"
 COLOURS = {OBSERVED_SPAN: palette.COLOURS["rope"][:3] + (0.85,),
            INVENTED_SPAN: palette.COLOURS["invented"][:3] + (0.95,),
            CORRECTED_SPAN: (0.15, 0.8, 0.3, 0.95)}
+#: the strip behind the bars (they are drawn over the editor's own channels)
+BACKGROUND = (0.08, 0.08, 0.08, 0.85)
 #: a bar's height and the gap between two bars, in pixels (at UI scale 1)
 BAR_PX, GAP_PX, BOTTOM_PX = 4, 1, 18
 #: how many gaps the panel lists
@@ -90,6 +92,16 @@ def worst_gaps(take, n: int = WORST) -> list[tuple[str, int, int]]:
     return gaps[:n]
 
 
+def bar_geometry(region_height: float, n_traces: int, scale: float = 1.0):
+    """(bottom, bar height, gap) in region pixels for `n_traces` bars in a region that tall: BAR_PX bars,
+    thinner where the region is low (the Timeline), None where even 2-pixel bars would not fit."""
+    bottom, gap = BOTTOM_PX * scale, GAP_PX * scale
+    room = region_height - bottom - 2 * BOTTOM_PX * scale  # keep the top of the region (its ruler) clear
+    if n_traces < 1 or room < n_traces * (2 + gap):
+        return None
+    return bottom, min(BAR_PX * scale, room / n_traces - gap), gap
+
+
 def bar_rectangles(traces, frame_to_x, bottom: float, bar: float, gap: float):
     """{kind: (V, 2) triangle vertices} of every trace's bars: trace j's bar at height bottom + j*(bar+gap);
     frame_to_x(frames array) -> pixel x."""
@@ -125,14 +137,27 @@ def draw_bars():
     traces = trace_objects(props.take)
     if not traces:
         return
-    view = context.region.view2d
-    x_origin = view.view_to_region(0.0, 0.0, clip=False)[0]
-    x_scale = view.view_to_region(1.0, 0.0, clip=False)[0] - x_origin
-    scale = context.preferences.system.ui_scale
-    rects = bar_rectangles(traces, lambda f: x_origin + f * x_scale, BOTTOM_PX * scale, BAR_PX * scale,
-                           GAP_PX * scale)
+    region = context.region
+    # frames at the region's two edges (floats: view_to_region rounds to whole pixels, and a frame is less
+    # than a pixel wide once the whole take is in view)
+    f0 = region.view2d.region_to_view(0.0, 0.0)[0]
+    f1 = region.view2d.region_to_view(float(region.width), 0.0)[0]
+    if not f1 > f0:
+        return
+    x_scale = region.width / (f1 - f0)
+    x_origin = -f0 * x_scale
+    geometry = bar_geometry(region.height, len(traces), context.preferences.system.ui_scale)
+    if geometry is None:
+        return
+    bottom, bar, gap = geometry
+    rects = bar_rectangles(traces, lambda f: x_origin + f * x_scale, bottom, bar, gap)
     shader = gpu.shader.from_builtin('UNIFORM_COLOR')
     gpu.state.blend_set('ALPHA')
+    y0, y1 = bottom - gap, bottom + len(traces) * (bar + gap)
+    back = [(0, y0), (region.width, y0), (region.width, y1), (0, y0), (region.width, y1), (0, y1)]
+    batch = batch_for_shader(shader, 'TRIS', {"pos": back})
+    shader.uniform_float("color", BACKGROUND)
+    batch.draw(shader)
     for kind, verts in rects.items():
         batch = batch_for_shader(shader, 'TRIS', {"pos": verts.astype(np.float32).tolist()})
         shader.uniform_float("color", COLOURS[kind])
@@ -194,9 +219,12 @@ class ROPEMOCAP_OT_gap_view_click(bpy.types.Operator):
 
     def invoke(self, context, event):
         traces = trace_objects(context.scene.ropemocap.take)
-        scale = context.preferences.system.ui_scale
-        j = int((event.mouse_region_y - BOTTOM_PX * scale) // ((BAR_PX + GAP_PX) * scale))
-        if not traces or event.mouse_region_y < BOTTOM_PX * scale or j >= len(traces):
+        geometry = bar_geometry(context.region.height, len(traces), context.preferences.system.ui_scale)
+        if geometry is None:
+            return {'PASS_THROUGH'}
+        bottom, bar, gap = geometry
+        j = int((event.mouse_region_y - bottom) // (bar + gap))
+        if event.mouse_region_y < bottom or j >= len(traces):
             return {'PASS_THROUGH'}  # not on a bar: the editor's own click
         frame, _y = context.region.view2d.region_to_view(event.mouse_region_x, event.mouse_region_y)
         bpy.ops.ropemocap.go_to_gap(frame=int(round(frame)), trace=traces[j].name)
@@ -212,10 +240,11 @@ def register_extra():
         return
     _handles.append(bpy.types.SpaceDopeSheetEditor.draw_handler_add(draw_bars, (), 'WINDOW', 'POST_PIXEL'))
     kc = bpy.context.window_manager.keyconfigs.addon
-    if kc is not None:
-        km = kc.keymaps.new(name="Dopesheet Generic", space_type='DOPESHEET_EDITOR')
-        kmi = km.keymap_items.new(ROPEMOCAP_OT_gap_view_click.bl_idname, 'LEFTMOUSE', 'PRESS')
-        _keymaps.append((km, kmi))
+    if kc is not None:  # the region's keymap ("Dopesheet": its own click-select would take the click first)
+        for name in ("Dopesheet", "Dopesheet Generic"):
+            km = kc.keymaps.new(name=name, space_type='DOPESHEET_EDITOR')
+            kmi = km.keymap_items.new(ROPEMOCAP_OT_gap_view_click.bl_idname, 'LEFTMOUSE', 'PRESS')
+            _keymaps.append((km, kmi))
 
 
 def unregister_extra():

@@ -243,6 +243,10 @@ def test_gap_view_spans_and_worst_gaps(tracked):
     assert set(rects) == {0, 1, 2} and len(rects[1]) == 6 and len(rects[2]) == 6
     assert rects[2][:, 0].min() == 102.0 and rects[2][:, 0].max() == 108.0  # frames 51-53 -> x 102..108
     assert rects[2][:, 1].min() == 15.0  # trace 1's bar: 10 + 1 * (4 + 1)
+    assert gap_view.bar_geometry(600, 8) == (18.0, 4.0, 1.0)
+    bottom, bar, gap = gap_view.bar_geometry(80, 8)  # a low region: thinner bars under its top 36 px
+    assert bottom == 18.0 and 2.0 <= bar < 4.0 and bottom + 8 * (bar + gap) <= 80 - 36
+    assert gap_view.bar_geometry(38, 8) is None  # the default Timeline's height: no room, nothing drawn
     assert bpy.ops.ropemocap.go_to_gap(frame=121, trace=worst[0][0]) == {"FINISHED"}
     assert scene.frame_current == 121 and bpy.context.view_layer.objects.active == traces(take)[GAP[0]]
 

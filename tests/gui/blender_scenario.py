@@ -510,6 +510,117 @@ def scenario_addon():
     yield 1.0
     yield Request("screenshot", name="addon_04_tracked_rope")
 
+    # 8. a tracker's swap fixed with real clicks, and the gap view (issue 18)
+    yield from fix_a_swap(scene, take, idle)
+
+
+def fix_a_swap(scene, take, idle):
+    """Make a known swap in the stored result (two middle traces exchanged from a frame where both are seen),
+    select the two traces with a real click and a real shift-click, Swap Traces (invoked, as the panel's
+    buttons are), check the traces are the tracker's own again; then the gap view in a Dope Sheet with a
+    screenshot, and a real click on a trace's bar that goes to that frame."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    ext = sys.modules
+    store = ext[EXT_MODULE + ".blender.result_store"]
+    session, options = ext[EXT_MODULE + ".blender.session_store"].load(take)
+    to_blender = ext[EXT_MODULE + ".blender.import_session"].to_blender
+    raw = store.load_result(take, session)
+    traces = sorted((ob for ob in bpy.data.objects if role(ob) == "rope_trace" and ob.get("ropemocap_take") == take),
+                    key=lambda ob: ob["ropemocap_trace"])
+    a, b = len(traces) // 2 - 1, len(traces) // 2
+    idle_k = int(idle - scene.frame_start)
+    both = (raw.rope_status[:, a] == 0) & (raw.rope_status[:, b] == 0)
+    ks = np.flatnonzero(both[idle_k + int(scene.render.fps):]) + idle_k + int(scene.render.fps)
+    if not check("a frame where both traces are seen", len(ks), f"traces {a + 1}, {b + 1}"):
+        return
+    # the longest run of frames where both are seen (a swap the gap view shows), from its tenth frame on
+    edges = np.flatnonzero(np.diff(np.r_[0, both.astype(np.int8), 0]))
+    runs = [(s, e) for s, e in zip(edges[::2], edges[1::2], strict=True) if s >= ks[0]]
+    start, stop = max(runs, key=lambda r: r[1] - r[0])
+    k, run_end = int(start + min(10, (stop - start) // 2)), int(stop - 1)
+    swapped = [arr.copy() for arr in (raw.rope, raw.rope_status, raw.rope_point_index)]
+    for arr in swapped:
+        arr[k:, [a, b]] = arr[k:, [b, a]]
+    store.save_result(take, replace(raw, rope=swapped[0], rope_status=swapped[1], rope_point_index=swapped[2]))
+    with view3d_override():
+        bpy.ops.ropemocap.show_raw_markers(show=False)  # only the traces to click on
+        bpy.ops.ropemocap.clear_corrections()  # the scene rebuilt from the swapped result
+    frame = int(scene.frame_start) + k
+    scene.frame_set(frame)
+    for ob in bpy.data.objects:  # a click on a trace must pick the trace, not the tube through it (or the light)
+        ob.hide_select = role(ob) != "rope_trace"
+    window, area, region, space, rv3d = main_view3d()
+    pts = [ob.matrix_world.translation.copy() for ob in traces]
+    best = None
+    for view in VIEW_ROTATIONS:  # the view where the two traces are farthest from every other trace
+        set_ortho_view(view, pts, fill=0.8)
+        xy = project(pts)
+        gap = min(math.dist(xy[i], xy[j]) for i in (a, b) for j in range(len(xy)) if j != i)
+        if best is None or gap > best[0]:
+            best = (gap, view)
+    set_ortho_view(best[1], pts, fill=0.8)
+    xy = project(pts)
+    check("the two traces are apart on screen", best[0] >= 12, f"{best[1]}: {best[0]:.0f} px")
+    box = safe_box(region, window)
+    yield Request("move", x=box[0] + 5, y=box[3] - 5)
+    yield Request("key", keys=["alt+a"])
+    yield 0.3
+    want_selected = {traces[a].name, traces[b].name}
+    attempts = 0
+    while attempts < 3:  # (a shift that reaches Blender after the click makes a plain click: again)
+        attempts += 1
+        yield Request("click", button=1, x=round(xy[a][0]), y=round(xy[a][1]))
+        yield 0.5
+        first = selected_names()
+        yield Request("click", button=1, x=round(xy[b][0]), y=round(xy[b][1]), modifiers=["shift"])
+        yield 0.8
+        if selected_names() == want_selected:
+            break
+    check("a real click selects the first trace", first == {traces[a].name}, sorted(first))
+    check("a real click and shift-click select the two traces", selected_names() == want_selected,
+          f"{sorted(selected_names())} (attempt {attempts})")
+    with view3d_override():
+        ret = bpy.ops.ropemocap.swap_traces()
+    frames = sorted({k, (k + run_end) // 2, run_end})
+    want = to_blender(raw.rope[frames][:, [a, b]], options)
+    got = []
+    for f in frames:
+        scene.frame_set(int(scene.frame_start) + f)
+        got.append([traces[a].matrix_world.translation[:], traces[b].matrix_world.translation[:]])
+    err = float(np.abs(np.array(got) - want).max())
+    check("Swap Traces gives the traces back their own markers", ret == {"FINISHED"} and err < 1e-4,
+          f"{ret}, frames {frames}: largest difference {err:.2e} m; {scene.ropemocap.last_report}")
+
+    # the gap view: the big area as a Dope Sheet, the bars along its bottom
+    area.ui_type = "DOPESHEET"
+    scene.ropemocap.show_gap_view = True
+    area.spaces.active.dopesheet.show_only_selected = True  # the rope traces' channels, the bars below them
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(ob in traces)
+    yield 0.5
+    dope = next(r for r in area.regions if r.type == "WINDOW")
+    with bpy.context.temp_override(window=window, area=area, region=dope):
+        bpy.ops.action.view_all()
+    scene.frame_set(frame)
+    area.tag_redraw()
+    yield 1.0
+    yield Request("screenshot", name="addon_05_gap_view")
+    gap_view = ext[EXT_MODULE + ".blender.gap_view"]
+    bottom, bar, gap = gap_view.bar_geometry(dope.height, len(traces), bpy.context.preferences.system.ui_scale)
+    target = frame + (run_end - k) // 2
+    x_reg = dope.view2d.view_to_region(float(target), 0.0, clip=False)[0]
+    y_reg = bottom + a * (bar + gap) + bar / 2
+    yield Request("click", button=1, x=round(dope.x + x_reg), y=round(window.height - (dope.y + y_reg)))
+    yield 0.5
+    check("a real click on a trace's bar in the gap view goes to that frame",
+          abs(scene.frame_current - target) <= 1 and bpy.context.view_layer.objects.active == traces[a],
+          f"frame {scene.frame_current} (clicked {target}), active "
+          f"{getattr(bpy.context.view_layer.objects.active, 'name', None)}")
+    area.ui_type = "VIEW_3D"
+
 
 def curve_points(ob, frame):
     """World positions of the evaluated (hooked) curve's vertices at `frame`."""

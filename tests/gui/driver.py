@@ -133,7 +133,15 @@ class Session:
             return {"ok": True, "origin": self.window_origin}
         if action == "click":
             x, y = self.screen(req["x"], req["y"])
-            self.xdotool("mousemove", str(x), str(y), "sleep", "0.1", "click", str(req.get("button", 1)))
+            held = list(req.get("modifiers", []))  # e.g. ["shift"]: shift-click adds to the selection
+            self.xdotool("mousemove", str(x), str(y))
+            for key in held:  # held in calls of their own, as the lasso holds ctrl
+                self.xdotool("keydown", key)
+            time.sleep(0.6 if held else 0.1)
+            self.xdotool("click", str(req.get("button", 1)))
+            time.sleep(0.6 if held else 0.0)
+            for key in reversed(held):
+                self.xdotool("keyup", key)
             return {"ok": True, "at": [x, y]}
         if action == "move":
             x, y = self.screen(req["x"], req["y"])

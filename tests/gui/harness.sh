@@ -273,6 +273,7 @@ if [ "$rc" = 0 ] && [ "${ROPEMOCAP_GUI_DOCS:-0}" = 1 ] && [ -f "$OUT/addon_04_tr
   cp "$OUT/addon_03_panel_markers_set.png" "$REPO/docs/gui_panel.png"
   cp "$OUT/addon_02_lasso.png" "$REPO/docs/gui_lasso.png"
   cp "$OUT/addon_04_tracked_rope.png" "$REPO/docs/gui_tracked_rope.png"
-  log "copied 3 screenshots to docs/ (gui_panel.png, gui_lasso.png, gui_tracked_rope.png)"
+  if [ -f "$OUT/addon_05_gap_view.png" ]; then cp "$OUT/addon_05_gap_view.png" "$REPO/docs/gui_gap_view.png"; fi
+  log "copied the screenshots to docs/ (gui_panel.png, gui_lasso.png, gui_tracked_rope.png, gui_gap_view.png)"
 fi
 exit $rc
