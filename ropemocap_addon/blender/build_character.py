@@ -72,6 +72,11 @@ def _legacy_registry(take) -> dict:
     return out
 
 
+def exists(take) -> bool:
+    """Whether the take has character empties of an earlier build."""
+    return any(True for _ in tags.owned(bpy.data.collections, ["character"], take))
+
+
 def remove(take) -> int:
     """Delete the take's character objects (the panel's Character Empties switched off)."""
     return tags.remove_owned(ROLES, take)

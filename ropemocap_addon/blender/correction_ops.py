@@ -57,7 +57,9 @@ def correct(context, state: State, new, *, raw=None) -> str:
     if raw is not None:
         result_store.save_result(state.take, raw)
     result_store.save_corrections(state.take, fixes, traces=base.n_traces)
-    line = show_result(context, state.take, state.session, state.options, result, raw=base, hide_raw=False)
+    same_character = np.array_equal(result.point_track, state.result.point_track)
+    line = show_result(context, state.take, state.session, state.options, result, raw=base, hide_raw=False,
+                       keep_character=same_character)
     context.scene.frame_set(context.scene.frame_current)
     return line
 

@@ -325,18 +325,22 @@ def finish(context, job: TrackJob) -> str:
     return show_result(context, take, job.session, job.options, result, raw=job.result)
 
 
-def show_result(context, take, session, options, result, *, raw=None, hide_raw: bool = True) -> str:
+def show_result(context, take, session, options, result, *, raw=None, hide_raw: bool = True,
+                keep_character: bool = False) -> str:
     """Build (or update) the take's rope, character and stage for `result` and fill the panel's results;
     returns the report line. `raw`: the tracker's result before the corrections (the gap view shows where
     they differ). `hide_raw`: remove the raw marker empties first (a correction keeps them, the animator
-    may be picking fragments among them)."""
+    may be picking fragments among them). `keep_character`: the character empties are already those of
+    `result` (a correction that moved no point between rope and character): not built again."""
     props = context.scene.ropemocap
     if hide_raw:  # first, so a long take never holds its raw keys and the new ones at once (raw_take.py)
         raw_take.hide(take)
     build_rope.build(context, take, result, options, radius=props.rope_radius,
                      resolution=props.curve_resolution, length_m=props.rope_length)
     n_char = noise = 0
-    if props.build_character:
+    if props.build_character and keep_character and build_character.exists(take):
+        n_char, noise = props.character_count, int(np.count_nonzero(np.asarray(result.point_track) == -1))
+    elif props.build_character:
         _coll, n_char, noise = build_character.build(context, take, session, result, options)
     else:
         build_character.remove(take)
