@@ -152,3 +152,56 @@ def test_the_offline_labelling_reports_progress_and_can_be_cancelled():
     with pytest.raises(Cancelled):
         track(s, RopeSelection(kind="ids", names=rope_names()), 0, progress=progress)
     assert 0.0 < seen[-1] < 0.7
+
+
+def folded_rope_take(n_frames=240, fps=120.0):
+    """(F, 9 + 4, 3) a rope of 9 markers folded at marker 4 at first (its two arms 10° apart, so markers of
+    the two arms are closer than neighbours), unfolding from 0.25 s to 1.25 s until it is straight; four
+    still character points 1.5 m away. Marker 0 is the higher end."""
+    t = np.arange(n_frames) / fps
+    ease = np.clip((t - 0.25) / 1.0, 0.0, 1.0)
+    ease = ease * ease * (3.0 - 2.0 * ease)
+    a1 = np.radians(20.0)
+    a2 = np.radians(30.0 + 170.0 * ease)  # (F,) the second arm's angle from the vertical
+    rope = np.zeros((n_frames, 9, 3))
+    for i in range(4):
+        r = (4 - i) * SPACING
+        rope[:, i, 0], rope[:, i, 1] = r * np.sin(a1), r * np.cos(a1)
+    for i in range(5, 9):
+        r = (i - 4) * SPACING
+        rope[:, i, 0], rope[:, i, 1] = r * np.sin(a2), r * np.cos(a2)
+    rope[:, :, 1] += 1.0
+    char = np.broadcast_to(np.array([1.5, 1.0, 0.0]) + np.arange(4)[:, None] * np.array([0.0, 0.2, 0.0]),
+                           (n_frames, 4, 3))
+    return np.concatenate([rope, char], axis=1)
+
+
+def test_a_rope_folded_at_the_init_frame_is_ordered_by_how_its_markers_move():
+    """At the init frame the rope is folded in two, so the shortest path through its markers zigzags from
+    one arm to the other; marker 2 is hidden just after it, so no frame shows all of them stretched out.
+    Neighbours on the rope never get farther apart than their spacing while the arms swing apart: the
+    order is read from that, and every trace keeps its own marker with the right spacing."""
+    from ropemocap_addon.core.tracker.chain import chain_order
+
+    dense = folded_rope_take()
+    at_init = chain_order(dense[0, :9])
+    assert not (np.array_equal(at_init, np.arange(9)) or np.array_equal(at_init, np.arange(9)[::-1]))
+    dense[1:60, 2] = np.nan
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names(9)), 0)
+    assert r.n_traces == 9
+    check_labels(s, dense, r, n_rope=9)
+    np.testing.assert_allclose(r.rest_spacing, SPACING, rtol=0.06)
+    assert any("motion" in n for n in r.notes)
+
+
+def test_a_rope_hidden_whole_while_it_swings_is_picked_up_again():
+    """Every rope marker vanishes for a third of a second mid-swing (the capture gives no IDs, so each
+    comes back as a new fragment, farther than its own motion can tell): the rope is picked up again as
+    a chain when it is back, each trace on its own marker."""
+    dense = moving_rope_take(n_frames=360, speed=1.5)
+    dense[150:190, :10] = np.nan
+    s = session_of(dense, ids=False)
+    r = track(s, RopeSelection(kind="points", point_indices=np.arange(10)), 0)
+    check_labels(s, dense, r)
+    assert np.mean(r.rope_status[190:] == OBSERVED) > 0.98

@@ -80,10 +80,15 @@ def path_length(order, dist: np.ndarray) -> float:
 
 def chain_order(points: np.ndarray) -> np.ndarray:
     """(R, 3) points -> (R,) int64 permutation listing them along the rope (either end first)."""
-    n = len(points)
+    return chain_order_from_distances(pairwise_distances(points))
+
+
+def chain_order_from_distances(dist: np.ndarray) -> np.ndarray:
+    """(R, R) symmetric distances -> (R,) int64 the open path through all R with (nearly) the least total
+    distance between consecutive ones (either end first)."""
+    n = len(dist)
     if n <= 2:
         return np.arange(n, dtype=np.int64)
-    dist = pairwise_distances(points)
     path = tree_longest_path(n, minimum_spanning_tree(dist), dist)
     on_path = np.zeros(n, dtype=bool)
     on_path[path] = True

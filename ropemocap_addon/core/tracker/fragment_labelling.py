@@ -24,7 +24,10 @@ and a body marker or a ghost beside the rope has to fit between the rope's own f
 it. A pairing whose cost rose since it was queued (something was labelled next to it) is queued again
 at its new cost. A fragment that is cheaper than the one labelled fragment in its way takes its place
 (that one is let go and may go elsewhere; never a selected fragment, never the same pairing twice).
-See docs/tracker.md.
+
+Where the growth stops because most of the rope is unlabelled for a while (hidden at once, or moved farther
+than its own motion can tell), the rope is picked up again as a chain at one frame
+(:meth:`FragmentLabeller.reacquire`), and the growth goes on from there. See docs/tracker.md.
 """
 
 from __future__ import annotations
@@ -59,6 +62,12 @@ MAX_DISPLACED = 3
 #: fragments this far (in seconds) before or after a labelled one are proposed as its continuation, and a
 #: trace's own samples this far away still bear on where it is
 PROPOSE_SECONDS = 0.5
+#: where the whole rope was lost, it is picked up again as a chain at most this many times
+MAX_REACQUIRED = 50
+#: a chain picked up again may pass over at most this many traces in a row hidden at its frame
+REACQUIRE_SKIP = 2
+#: frames of one stretch looked at for the chain per attempt (the next attempt goes on from there)
+REACQUIRE_TRIES = 64
 
 
 class FragmentLabeller:
@@ -96,6 +105,10 @@ class FragmentLabeller:
         self.lasts = [[] for _ in range(self.n_traces)]
         self.heap: list = []
         self.counter = 0
+        self.tried: set = set()  # frames where the rope was looked for as a chain (reacquire)
+        self._picks: dict = {}  # fragment length -> the frames it is judged on
+        self._evidence_cache: dict = {}  # fragment -> _evidence, while _keep_evidence
+        self._keep_evidence = False
 
     # --- fragments held -------------------------------------------------------------------
 
@@ -257,6 +270,35 @@ class FragmentLabeller:
 
     # --- the cost of a pairing ------------------------------------------------------------
 
+    def _evidence(self, t: int):
+        """Fragment t's points x (n, 3) at its evidence frames (n,), which traces are labelled there (n, R)
+        and its chords to them (n, R), NaN where none. Kept while :meth:`propose` weighs t for several
+        traces (nothing is labelled meanwhile)."""
+        got = self._evidence_cache.get(t) if self._keep_evidence else None
+        if got is None:
+            tl = self.tl
+            f0 = int(tl.first[t])
+            pick = self._evidence_frames(int(tl.last[t]) - f0 + 1)
+            x = self.points[tl.order[int(tl.start[t]) + pick]].astype(np.float64)
+            frames = f0 + pick
+            held_all = self.occ[frames] >= 0
+            chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))
+            got = (x, frames, held_all, chord)
+            if self._keep_evidence:
+                self._evidence_cache[t] = got
+        return got
+
+    def _evidence_frames(self, n: int) -> np.ndarray:
+        """The frames (offsets into a fragment of n frames) it is judged on: all, or EVIDENCE_FRAMES spread
+        over its life, first and last included (a fragment is one marker: a sample speaks for all of it)."""
+        pick = self._picks.get(n)
+        if pick is None:
+            pick = np.arange(n)
+            if n > EVIDENCE_FRAMES:
+                pick = np.unique(np.linspace(0, n - 1, EVIDENCE_FRAMES).round().astype(np.int64))
+            self._picks[n] = pick
+        return pick
+
     def cost(self, t: int, j: int) -> float | None:
         """The cost of trace j taking fragment t, or None when the pairing is not admissible."""
         return self.evaluate(t, j)[0]
@@ -267,21 +309,18 @@ class FragmentLabeller:
         reach of t), the set of those (else an empty set)."""
         tl = self.tl
         f0, f1 = int(tl.first[t]), int(tl.last[t])
-        held = self.occ[f0:f1 + 1, j]
-        if (held >= 0).any():
-            return None, set(np.unique(held[held >= 0]).tolist())
-        n = f1 - f0 + 1
-        pick = np.arange(n)
-        if n > EVIDENCE_FRAMES:  # a fragment is one marker: a spread sample of its frames speaks for all
-            pick = np.unique(np.linspace(0, n - 1, EVIDENCE_FRAMES).round().astype(np.int64))
-        x = self.points[tl.order[int(tl.start[t]) + pick]].astype(np.float64)
-        frames = f0 + pick
+        x, frames, held_all, chord = self._evidence(t)
         n = len(x)
-        held_all = self.occ[frames] >= 0  # (n, R)
-        chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))  # (n, R), NaN where none
         limit = np.abs(self.arc - self.arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
         with np.errstate(invalid="ignore"):
             viol = held_all & (chord > limit[None, :])
+        held = self.occ[f0:f1 + 1, j]
+        if (held >= 0).any():
+            # in the way on trace j itself: worth letting go only if t keeps the reach of the others
+            viol[:, j] = False
+            if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
+                return None, set()
+            return None, set(np.unique(held[held >= 0]).tolist())
         if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
             fr, tr = np.nonzero(viol)
             return None, set(self.occ[frames[fr], tr].tolist())
@@ -300,6 +339,7 @@ class FragmentLabeller:
         is lower by DISPLACE_MARGIN than each obstacle's own cost without t (each would have come after t,
         had t been seen first); else None."""
         was = [(o, int(self.label[o])) for o in obstacles]
+        keep, self._keep_evidence = self._keep_evidence, False  # what is labelled changes meanwhile
         for o, _ in was:
             self.release(o)
         try:
@@ -308,6 +348,7 @@ class FragmentLabeller:
         finally:
             for o, jo in was:
                 self.take(o, jo)
+            self._keep_evidence = keep
         if mine is None or any(c is not None and mine > c - DISPLACE_MARGIN for c in theirs):
             return None
         return mine
@@ -355,20 +396,165 @@ class FragmentLabeller:
         # its continuation on trace j: a fragment that begins (ends) within PROPOSE_SECONDS after (before) it
         follows = (later & (tl.first[cand] - f1 <= self.propose_frames)) | (
             (tl.last[cand] < f0) & (f0 - tl.last[cand] <= self.propose_frames))
-        for jj in range(max(0, j - 2), min(self.n_traces, j + 3)):
-            if jj == j:  # bridged within what the marker can move
-                near = follows & (d <= self.gamma_max)
-            else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
-                near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
-            for u in cand[near].tolist():
-                self._consider(u, jj)
+        self._keep_evidence = True
+        try:
+            for jj in range(max(0, j - 2), min(self.n_traces, j + 3)):
+                if jj == j:  # bridged within what the marker can move
+                    near = follows & (d <= self.gamma_max)
+                else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
+                    near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
+                for u in cand[near].tolist():
+                    self._consider(u, jj)
+        finally:
+            self._keep_evidence = False
+            self._evidence_cache.clear()
 
     def run(self, progress=None):
-        """Label from the selection outward until no admissible pairing is left."""
+        """Label from the selection outward until no admissible pairing is left; where the whole rope was
+        lost (nothing labelled), pick it up again as a chain (:meth:`reacquire`) and grow from there."""
         seeds = self.seed_selection()
         for j, t in enumerate(seeds.tolist()):
             self.propose(t, j)
         self.run_queue(progress)
+        for _ in range(MAX_REACQUIRED):
+            if not self.reacquire():
+                break
+            self.run_queue(progress)
+
+    # --- picking the rope up again ------------------------------------------------------------
+
+    def reacquire(self) -> bool:
+        """Where most traces are unlabelled for a while (the rope hidden, or moved farther than its own
+        motion can tell), label at one frame the unlabelled fragments that are the rope *as a chain*
+        (with the traces still labelled there as they are):
+        the assignment of traces to fragments seen there that keeps every two of them within the rope's
+        reach over the time they are seen together (:meth:`_chain_at`), near where each trace was last
+        labelled as far as its speed allows. A fragment alone is not decisive there; the whole chain is.
+        Returns whether anything was labelled."""
+        lost = (self.occ >= 0).sum(axis=1) < self.n_traces / 2  # (F,) most of the rope unlabelled
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], lost.view(np.int8), [0]))))
+        for a, b in zip(edges[::2].tolist(), (edges[1::2] - 1).tolist(), strict=True):
+            if b - a + 1 < self.propose_frames:
+                continue
+            # look from the side where the rope was labelled, so its last positions are near
+            step = max(1, self.propose_frames // 8)
+            frames = range(a, b + 1, step) if a > 0 or b == self.n_frames - 1 else range(b, a - 1, -step)
+            tries = 0
+            for k in frames:
+                if k in self.tried or tries >= REACQUIRE_TRIES:
+                    continue
+                tries += 1
+                self.tried.add(k)
+                chain = self._chain_at(k)
+                if chain is not None:
+                    for j, u in chain:
+                        self.take(u, j)
+                    for j, u in chain:
+                        self.propose(u, j)
+                    return True
+        return False
+
+    def _chain_at(self, k: int):
+        """[(trace, fragment)] for the rope's chain among the unlabelled fragments seen at frame k, or None.
+
+        Dynamic programming along the traces: trace j on fragment p, then trace j+d (d - 1 traces hidden at
+        k, at most REACQUIRE_SKIP) on fragment q, where the longest distance between p and q over the
+        frames they are seen together (within PROPOSE_SECONDS of k) is within the rope's reach between
+        them, and each fragment within the distance its trace can have moved since it was last labelled.
+        Cost: a hidden trace costs 1, a span (1 - chord / rope)², a fragment its distance from where its
+        trace was last labelled over the distance the trace can have moved since (at most 1); so a chain
+        through all the traces beats a shorter one, a taut one a bent one, and of a chain's two
+        directions the one that keeps its ends nearer where they were. Taken only when at most a quarter of the traces
+        are missing and every two fragments of the chain keep within reach."""
+        tl = self.tl
+        lo, hi = self.offsets[k], self.offsets[k + 1]
+        cand = np.unique(tl.point_tracklet[lo:hi])
+        cand = cand[(self.label[cand] < 0) & (tl.length[cand] >= 3)]
+        held = self.occ[k]
+        cand = np.concatenate((cand, held[held >= 0])).astype(np.int64)  # the labelled ones stay theirs
+        R, n = self.n_traces, len(cand)
+        if n < max(3, R - R // 4):
+            return None
+        # (n, m, 3) the fragments' points at up to 32 frames around k, NaN where one is not seen
+        w = self.propose_frames
+        fr = np.unique(np.linspace(max(0, k - w), min(self.n_frames - 1, k + w), 32).round().astype(np.int64))
+        alive = (fr[None, :] >= tl.first[cand][:, None]) & (fr[None, :] <= tl.last[cand][:, None])
+        rel = np.clip(fr[None, :] - tl.first[cand][:, None], 0, tl.length[cand][:, None] - 1)
+        pts = self.points[tl.order[tl.start[cand][:, None] + rel]].astype(np.float64)
+        pts[~alive] = np.nan
+        d = np.sqrt(((pts[:, None] - pts[None, :]) ** 2).sum(axis=3))  # (n, n, m)
+        longest = np.max(np.where(np.isnan(d), -np.inf, d), axis=2)  # (n, n); k itself is common
+        at_k = pts[np.arange(n), np.searchsorted(fr, k)]  # (n, 3)
+        # where each trace can be at k: within its speed of where it was last labelled
+        moved = np.zeros((R, n))  # how far each candidate is from trace j's last labelled place, in reaches
+        for j in range(R):
+            for side in (-1, 1):
+                kb = self._own_sample(j, k, side)
+                if kb is not None:
+                    reach = self.noise + self.speed * abs(k - kb)
+                    moved[j] = np.maximum(moved[j], np.sqrt(((at_k - self.pos[kb, j]) ** 2).sum(axis=1)) / reach)
+        near = moved <= 1.0
+        labelled = self.label[cand]  # (n,) -1 for the unlabelled
+        near &= (labelled[None, :] < 0) | (labelled[None, :] == np.arange(R)[:, None])
+        for j in np.flatnonzero(held >= 0).tolist():
+            near[j] = labelled == j
+        chain = self._best_chain(longest, np.where(near, moved, np.inf))
+        if chain is None or len(chain) < max(3, R - R // 4) or len({p for _, p in chain}) < len(chain):
+            return None
+        js = np.array([c[0] for c in chain])
+        ps = np.array([c[1] for c in chain])
+        limit = np.abs(self.arc[js][:, None] - self.arc[js][None, :]) * (1.0 + self.stretch) + self.tol
+        if (longest[np.ix_(ps, ps)] > limit).any():
+            return None
+        out = [(int(j), int(cand[p])) for j, p in chain if labelled[p] < 0]
+        if not out:
+            return None
+        if any((self.occ[tl.first[u]:tl.last[u] + 1, j] >= 0).any() for j, u in out):
+            return None
+        return out
+
+    def _best_chain(self, longest: np.ndarray, moved: np.ndarray):
+        """[(trace, candidate)] the cheapest chain (see :meth:`_chain_at`) over candidates with (n, n)
+        `longest` chords and (R, n) `moved` (the cost of trace j on each, inf where it cannot be), or
+        None. The state is a trace's candidate and the one before it in the chain, so a chain never
+        steps straight back to the point it came from."""
+        R, n = moved.shape
+        near = np.isfinite(moved)
+        inf = np.inf
+        start = n  # the 'point before' of a chain's first trace
+        cost = np.full((R, n + 1, n), inf)  # cost[j, a, b]: trace j on b, the chain's point before it a
+        back = np.full((R, n + 1, n, 2), -1, dtype=np.int64)  # (trace, point) before a on the best chain
+        cost[:, start, :] = np.arange(R)[:, None] * 1.0 + moved  # the traces before j missing
+        cols = np.arange(n)
+        for j in range(1, R):
+            for dj in range(1, min(REACQUIRE_SKIP + 1, j) + 1):
+                i = j - dj
+                span = self.arc[j] - self.arc[i]
+                ok = (longest <= span * (1.0 + self.stretch) + self.tol) & near[j][None, :]
+                np.fill_diagonal(ok, False)
+                step = np.where(ok, (1.0 - np.clip(longest / span, 0.0, 1.0)) ** 2 + (dj - 1), inf)  # (b, c)
+                # per b, the best and second best a (so that c == a can take the second)
+                ci = cost[i]  # (n + 1, n): a, b
+                order = np.argsort(ci, axis=0)[:2]  # (2, n)
+                m1, m2 = ci[order[0], cols], ci[order[1], cols]
+                pick = np.where(order[0][:, None] == cols[None, :], 1, 0)  # (b, c): take the second best a
+                best_a = np.where(pick == 1, order[1][:, None], order[0][:, None])
+                val = np.where(pick == 1, m2[:, None], m1[:, None]) + step + moved[j][None, :]  # (b, c)
+                better = val < cost[j, :n, :]
+                cost[j, :n, :] = np.where(better, val, cost[j, :n, :])
+                bb, cc = np.nonzero(better)
+                back[j, bb, cc, 0] = i
+                back[j, bb, cc, 1] = best_a[bb, cc]
+        final = cost + (R - 1 - np.arange(R))[:, None, None]
+        j, a, b = np.unravel_index(int(np.argmin(final)), final.shape)
+        if not np.isfinite(final[j, a, b]) or final[j, a, b] > R // 4 + 1.0:
+            return None
+        chain = [(int(j), int(b))]
+        while a != start:
+            i, a_before = int(back[j, a, b, 0]), int(back[j, a, b, 1])
+            j, a, b = i, a_before, a
+            chain.append((int(j), int(b)))
+        return chain[::-1]
 
     def seed_selection(self) -> np.ndarray:
         """Each selected point's fragment is its trace's, for good -> (R,) those fragments."""

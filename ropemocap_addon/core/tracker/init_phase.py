@@ -9,8 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .assign import greedy_assign
-from .chain import END_TIE_M, chain_order, orient_high_end_first
+from .chain import END_TIE_M, chain_order, chain_order_from_distances, orient_high_end_first
 from .errors import TrackError
+from .state import REST_PERCENTILE
 
 MIN_MARKERS = 3
 
@@ -114,10 +115,16 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
     The user picked these points at frame k0, so each is a rope marker there: a marker hidden in the
     frames after it, or one already moving fast, has a gap or a motion, not a doubt about being rope.
     The window is the stretch of each point's own fragment within `res.init_window` frames of k0
-    (temporary where the fragment has ended). Order along the rope: the chain order of the points at
-    k0, unless the fragments reach a frame within EXTENDED_SECONDS where the rope is clearly more
-    stretched out (5 % longer shortest path: a heap at k0 has no order to read). Trace 0 and the rest
-    spacing as in :func:`initialise`, the spacing from the chords the fragments show in the window.
+    (temporary where the fragment has ended).
+
+    Order and spacing come from one fact: a chord is never longer than the rope between its two
+    markers. Two markers side by side on the rope are never seen farther apart than their spacing,
+    while two that are only near each other at k0 (the arms of a folded or coiled rope) move apart as
+    the rope moves. So the order is the path through the points with the least total *longest chord*
+    their fragments show (:func:`longest_chords`; where the fragments show nothing but k0, that is the
+    chain order of the points there). Each rest spacing is the chord in the init window, or the
+    longest chord of its two markers where that is clearly longer (still a lower bound: the tracking
+    that follows measures it again, methods.RELABEL_PASSES). Trace 0 as in :func:`initialise`.
     """
     init_points = np.asarray(init_points, dtype=np.int64)
     pts0 = session.points[init_points].astype(np.float64)
@@ -129,13 +136,52 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
         frames[:, None], tracklets.last[t][None, :]) - tracklets.first[t][None, :]], -1).astype(np.int64)
     pos = np.where(alive[:, :, None], session.points[np.maximum(idx, 0)].astype(np.float64), pts0[None])
     notes = []
-    order = rope_order(session, tracklets, init_points, k0, res, pts0, notes)
+    longest = longest_chords(session, tracklets, init_points, k0)
+    order = orient_high_end_first(chain_order_from_distances(longest), pts0, session.up_index,
+                                  END_TIE_M / session.metres_per_unit)
+    at_k0 = chain_order(pts0)
+    if not (np.array_equal(order, at_k0) or np.array_equal(order, at_k0[::-1])):
+        notes.append("init: rope order read from the markers' motion around the init frame (at the init "
+                     "frame itself some markers of different parts of the rope are closer "
+                     "than neighbours)")
     idx, pos, init_points, pts0 = idx[:, order], pos[:, order], init_points[order], pts0[order]
-    # the chords as seen: a marker taped off its even place gives a short chord that is no bend, so no
-    # chord is raised to the median here; a rope bent at the init frame is measured longer by the
-    # tracking that follows (methods: the labelling is redone with the spacing it saw)
-    rest = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit, bent_fraction=None)
+    # the chords as seen in the window (a marker taped off its even place gives a short chord that is no
+    # bend, so none is raised to the median), unless the fragments show the two farther apart by more
+    # than a marker's tolerance: then the rope was bent at the init frame (the same test as the
+    # relabelling's in methods; below it, a high percentile of noisy chords is noise, not length)
+    seen = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit, bent_fraction=None)
+    far = longest[order[:-1], order[1:]]
+    rest = np.where(far > seen + res.units(res.spacing_tol_m), far, seen)
     return InitResult(init_points, idx, pos, pos.mean(axis=0), rest, notes)
+
+
+#: the longest chords are read at most at this many frames, spread over the fragments' lives
+CHORD_FRAMES = 2048
+
+
+def longest_chords(session, tracklets, init_points: np.ndarray, k0: int) -> np.ndarray:
+    """(R, R) float64, for each two of the selected points (R,), the longest distance between them that
+    their fragments show where both are seen (at k0 they are; a fragment is one marker all its life):
+    its REST_PERCENTILE-th percentile.
+    Read at CHORD_FRAMES frames at most, spread over the fragments' lives, k0 among them."""
+    t = tracklets.point_tracklet[init_points].astype(np.int64)
+    lo, hi = int(tracklets.first[t].min()), int(tracklets.last[t].max())
+    frames = np.arange(lo, hi + 1)
+    if len(frames) > CHORD_FRAMES:
+        frames = np.union1d(np.linspace(lo, hi, CHORD_FRAMES).round().astype(np.int64), [k0])
+    first, last = tracklets.first[t][None, :], tracklets.last[t][None, :]
+    alive = (frames[:, None] >= first) & (frames[:, None] <= last)  # (n, R)
+    rel = np.clip(frames[:, None] - first, 0, tracklets.length[t][None, :] - 1)
+    pts = session.points[tracklets.order[tracklets.start[t][None, :] + rel]].astype(np.float64)  # (n, R, 3)
+    pts[~alive] = np.nan
+    d = np.sqrt(((pts[:, :, None, :] - pts[:, None, :, :]) ** 2).sum(axis=3))  # (n, R, R), NaN unseen
+    # a high percentile, not the maximum: the maximum of thousands of noisy chords overshoots the rope,
+    # and a spacing too long loosens every bound built on it (as state.refine_rest_spacing). The unseen
+    # sort first; of the c seen, the one REST_PERCENTILE % of the way up (np.nanpercentile's 'lower').
+    seen = np.count_nonzero(np.isfinite(d), axis=0)  # (R, R), >= 1: k0
+    d = np.sort(np.where(np.isfinite(d), d, -np.inf), axis=0)
+    rank = len(frames) - seen + np.floor(REST_PERCENTILE / 100.0 * (seen - 1)).astype(np.int64)
+    return np.take_along_axis(d, rank[None], axis=0)[0]
 
 
 def rope_order(session, tracklets, init_points, k0: int, res, positions: np.ndarray, notes: list) -> np.ndarray:
