@@ -10,7 +10,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from rope_scene import GAP, N_FRAMES, N_ROPE, make_session
+from rope_scene import GAP, N_FRAMES, N_ROPE
+from tracked_scene import to_blender, track_rope_scene
 
 from ropemocap_addon.core import corrections as cx
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
@@ -23,26 +24,14 @@ pytestmark = [
 if importlib.util.find_spec("bpy") is not None:
     import bpy
 
-    from ropemocap_addon.blender import import_session, result_store, session_store, tags
+    from ropemocap_addon.blender import result_store, session_store, tags
 
-INIT_SCENE_FRAME = 11
 SWAP = (2, 3, 90)  # traces 2 and 3 (0-based) swapped from file frame 90 on (scene frame 91)
-
-
-def to_blender(p):
-    p = np.asarray(p, dtype=np.float64)
-    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1) * 0.001
 
 
 @pytest.fixture
 def tracked(clean_scene):
-    session, rope, names = make_session()
-    take = import_session.build_take(bpy.context, session, "Rope Scene")
-    clean_scene.frame_set(INIT_SCENE_FRAME)
-    for ob in bpy.context.view_layer.objects:
-        ob.select_set(ob.get("ropemocap_fragment") in names)
-    assert bpy.ops.ropemocap.set_rope_markers() == {"FINISHED"}
-    assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
+    take, session, rope = track_rope_scene(clean_scene)
     return clean_scene, take, session, rope
 
 

@@ -8,7 +8,8 @@ import importlib.util
 
 import numpy as np
 import pytest
-from rope_scene import N_ROPE, make_session
+from rope_scene import N_ROPE
+from tracked_scene import TAKE, track_rope_scene
 
 pytestmark = [
     pytest.mark.blender,
@@ -18,20 +19,11 @@ pytestmark = [
 if importlib.util.find_spec("bpy") is not None:
     import bpy
 
-    from ropemocap_addon.blender import anim_keys, import_session, made, tags
-
-TAKE = "Rope Scene"
-
+    from ropemocap_addon.blender import anim_keys, made, tags
 
 @pytest.fixture
 def tracked(clean_scene):
-    session, rope, names = make_session()
-    take = import_session.build_take(bpy.context, session, TAKE)
-    clean_scene.frame_set(11)
-    for ob in bpy.context.view_layer.objects:
-        ob.select_set(ob.get("ropemocap_fragment") in names)
-    assert bpy.ops.ropemocap.set_rope_markers() == {"FINISHED"}
-    assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
+    take, _session, _rope = track_rope_scene(clean_scene)
     return clean_scene, take
 
 

@@ -30,7 +30,9 @@ stored; tracking finished; the panel's numbers (invented %, longest gap, charact
 those of the tracker run again on the same selection; Track Rope removed the raw empties and the
 panel's Raw Markers toggle brings them back; the result collections, trace empties and one rope
 object exist; the rope and the traces move between frames; the curve runs along the rope (no segment longer than
-1.5x the true neighbour spacing); no Python error in Blender's log. Screenshots land in
+1.5x the true neighbour spacing); a swap of two traces made in the stored result is fixed with a real click, a
+real shift-click and Swap Traces, and a real click on a trace's bar in the gap view (a Dope Sheet) goes to that
+frame; no Python error in Blender's log. Screenshots land in
 tests/gui/out/<scenario>/ (gitignored); ROPEMOCAP_GUI_DOCS=1 copies three to docs/.
 """
 
@@ -84,6 +86,8 @@ def test_animator_path_through_the_addon():
     assert "real lasso selects exactly the rope's fragments at the idle frame" in names
     assert "rope curve moves between frames" in names
     assert "rope curve runs along the rope at the idle frame" in names
+    assert "Swap Traces gives the traces back their own markers" in names
+    assert "a real click on a trace's bar in the gap view goes to that frame" in names
 
 
 def test_blender_binary_builds_a_take_headless():
