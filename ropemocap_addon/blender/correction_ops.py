@@ -289,7 +289,7 @@ class ROPEMOCAP_OT_delete_samples(_CorrectionOperator, bpy.types.Operator):
 def retrack_from_frame(context, state: State, progress=None) -> str:
     params = params_from(context.scene.ropemocap)
     try:
-        new_raw = cx.retrack_from(state.session, state.result, state.k, params, progress=progress)
+        new_raw = cx.retrack_from(state.session, state.raw, state.k, params, progress=progress, start=state.result)
     except cx.CorrectionError as exc:
         raise UserError(str(exc)) from exc
     except Exception as exc:  # noqa: BLE001 - the tracker's refusals (TrackError) are the user's to read

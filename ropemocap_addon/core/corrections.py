@@ -459,19 +459,21 @@ def frames_from(session, k: int):
                    warnings=[])
 
 
-def retrack_from(session, result: TrackResult, k: int, params=None, progress=None) -> TrackResult:
+def retrack_from(session, result: TrackResult, k: int, params=None, progress=None, start=None) -> TrackResult:
     """Track frames k..F-1 again (both directions offline, within that range), started from the traces'
-    points at frame index k, and splice them after `result`'s frames 0..k-1 (a new result; the stored
-    corrections are for the caller to apply again). Every trace must be observed at k (the new run is
-    initialised from those points); CorrectionError otherwise, naming the frames where all are."""
+    points at frame index k in `start` (default `result`; the Blender layer passes the corrected result, so
+    the new run starts from the corrected traces), and splice them after `result`'s frames 0..k-1 (a new
+    result; the corrections are for the caller to apply again). Every trace must be observed at k in
+    `start`; CorrectionError otherwise, naming the nearest frame where all are."""
     from .tracker import track
     from .tracker.api import RopeSelection
 
+    start = result if start is None else start
     r = result.n_traces
-    here = result.rope_point_index[k]
+    here = start.rope_point_index[k]
     if np.any(here < 0):
         missing = ", ".join(str(j + 1) for j in np.flatnonzero(here < 0)[:6])
-        all_seen = np.flatnonzero((result.rope_status == OBSERVED).all(axis=1))
+        all_seen = np.flatnonzero((start.rope_status == OBSERVED).all(axis=1))
         hint = ""
         if len(all_seen):
             near = all_seen[np.argsort(np.abs(all_seen - k), kind="stable")[:1]]
@@ -488,9 +490,9 @@ def retrack_from(session, result: TrackResult, k: int, params=None, progress=Non
     if new.n_traces != r:
         raise CorrectionError(f"re-tracking from capture frame {int(session.frame_numbers[k])} kept {new.n_traces} of "
                               f"the {r} traces: use the default method (it keeps every marker)")
-    start = new.rope_point_index[0]
+    first = new.rope_point_index[0]
     old_trace = {int(p): j for j, p in enumerate(here)}
-    perm = np.array([old_trace.get(int(p) + o, -1) for p in start])  # new trace i is old trace perm[i]
+    perm = np.array([old_trace.get(int(p) + o, -1) for p in first])  # new trace i is old trace perm[i]
     if np.any(perm < 0) or len(set(perm.tolist())) != r:
         raise CorrectionError("re-tracking lost a trace at its first frame: track the whole take again")
     inv = np.argsort(perm)  # old trace j is new trace inv[j]

@@ -256,3 +256,19 @@ def test_retrack_from_a_frame_keeps_the_earlier_frames_and_the_trace_order(track
     if len(k_unseen):
         with pytest.raises(cx.CorrectionError, match="go to a frame where all are seen"):
             cx.retrack_from(session, result, int(k_unseen[0]))
+
+
+def test_retrack_starts_from_the_corrected_traces(tracked):
+    session, truth, result = tracked
+    a, b = 3, 4
+    k = swap_frame(result, a, b)
+    bad = swapped(result, a, b, k - 5)  # the tracker's swap, five frames before the re-track frame
+    fixes = cx.swap(session, bad, a, b, k - 5, len(result.frame_numbers) - 1)
+    fixed = cx.apply(session, bad, fixes)
+    all_seen = np.flatnonzero((fixed.rope_status == OBSERVED).all(axis=1))
+    k = int(all_seen[all_seen >= k][0])
+    again = cx.retrack_from(session, bad, k, start=fixed)
+    np.testing.assert_array_equal(again.rope_point_index[:k], bad.rope_point_index[:k])  # the base's frames
+    before, after = marker_of(truth, result)[k:], marker_of(truth, again)[k:]
+    both = (before >= 0) & (after >= 0)
+    assert np.mean(before[both] == after[both]) > 0.99  # from k on, the traces follow the corrected markers

@@ -158,6 +158,7 @@ def test_retrack_from_frame_keeps_the_corrections(tracked):
     assert bpy.ops.ropemocap.retrack_from_frame() == {"FINISHED"}
     result, raw, fixes = result_store.corrected(take, session)
     assert fixes == [cx.NotObserved(1, 30, 32)] and (result.rope_status[30:33, 1] == INVENTED).all()
+    assert (raw.rope_status[30:33, 1] == OBSERVED).all()  # the stored tracker result holds no correction
     assert positions(scene, take, [60, 110, 170]) == pytest.approx(to_blender(rope)[[60, 110, 170]], abs=1e-5)
     scene.frame_set(122)  # trace 6 is not seen here: nothing to start from
     with pytest.raises(RuntimeError, match="go to a frame where all are seen"):
