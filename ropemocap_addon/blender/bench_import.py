@@ -15,7 +15,9 @@ Builds a take in memory (a random walk of `--markers` markers at `--fps` for
   each mode and for what the import does by default (Marker Empties: Automatic);
 * the peak memory of ``build`` (import, track, rope, character, save) of a
   synthesized `--build-minutes` jump-rope take, in a child process, without and
-  (``--build-skeleton``) with its solved skeleton recombined.
+  with its solved skeleton recombined (``--skeleton``: the take's BVH aligned,
+  the rope ends held by its hands, the character markers named after its bones;
+  ``--no-build-skeleton`` skips it).
 
 Beside each number it prints what issue 17 measured before it was worked on
 (TODAY), on this kind of machine. It prints numbers and asserts nothing. bpy is
@@ -24,6 +26,7 @@ imported inside run() only.
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
@@ -33,9 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
-#: issue 17's measurements (2026-12-17) before it was worked on: a 10-minute 120 Hz take
+#: issue 17's measurements (2026-12-17) before it was worked on: a 10-minute 120 Hz take (the build with
+#: its skeleton measured on the same day, before the skeleton's import went a stretch at a time)
 TODAY = {"one empty per fragment": "5.5 frames/s", "reused empties": "1,675 frames/s",
-         "build": "3.0 GB peak"}
+         "build": "3.0 GB peak", "build with its skeleton": "3.57 GB peak"}
 
 
 def add_arguments(parser):
@@ -51,8 +55,8 @@ def add_arguments(parser):
     parser.add_argument("--no-save", action="store_true", help="skip saving the .blend (size not measured)")
     parser.add_argument("--build-minutes", type=float, default=10.0,
                         help="length of the jump-rope take whose `build` memory is measured (0: skip; default 10)")
-    parser.add_argument("--build-skeleton", action="store_true",
-                        help="also measure `build` with the take's solved skeleton recombined")
+    parser.add_argument("--build-skeleton", action=argparse.BooleanOptionalAction, default=True,
+                        help="also measure `build` with the take's solved skeleton recombined (default: yes)")
 
 
 def make_take(minutes=10.0, fps=120.0, markers=60, fragment_seconds=5.0, seed=0):
@@ -220,9 +224,10 @@ def run(args):
     if args.build_minutes > 0:
         for skeleton in (False, True) if args.build_skeleton else (False,):
             peak, seconds = build_peak(args.build_minutes, args.fps, skeleton)
+            label = "build with its skeleton" if skeleton else "build"
             print(f"build of a {args.build_minutes:g}-minute jump-rope take{' with its skeleton' if skeleton else ''}: "
                   f"peak {peak / 1e9:.2f} GB resident in {seconds:.0f} s (target < 1.5 GB; before issue 17: "
-                  f"{TODAY['build']})")
+                  f"{TODAY[label]})")
     return 0
 
 

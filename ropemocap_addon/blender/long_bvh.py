@@ -152,6 +152,23 @@ def _continue_rotations(armature, keys, previous, block):
     return block
 
 
+def give_back_freed_memory() -> None:
+    """Return the free pages of the C heap to the system (glibc's ``malloc_trim``; elsewhere nothing).
+
+    glibc keeps what is freed in its heap for the next allocation, so after the importer's millions
+    of small objects the process would stay as large as at its busiest: measured on a ten-minute take,
+    200 MB resident that nothing uses.
+    """
+    try:
+        import ctypes
+
+        trim = getattr(ctypes.CDLL(None), "malloc_trim", None)
+    except (OSError, TypeError, AttributeError):
+        return
+    if trim is not None:
+        trim(0)
+
+
 def _remove(armature) -> None:
     data = armature.data
     action = armature.animation_data.action if armature.animation_data else None
@@ -189,6 +206,7 @@ def import_in_stretches(path, import_file, *, length: int = STRETCH_FRAMES, bake
                 blocks.append(_continue_rotations(main, keys, blocks[-1][-1], values)[1:].astype(np.float32))
             del armature, values
             gc.collect()  # the importer's joints hold their motion in reference cycles
+            give_back_freed_memory()
     if main is None:
         raise ValueError(f"{path}: the BVH has no motion")
     values = np.concatenate(blocks, axis=0)

@@ -44,13 +44,14 @@ def evaluating_only(scene, objects):
 
 
 def keyed_paths(objects, frames) -> np.ndarray:
-    """(len(frames), M, 3) positions of empties animated by location keys (LINEAR, the add-on's), NaN
-    where their keyed visibility hides them, read from the keys without evaluating the scene.
+    """(len(frames), M, 3) float32 positions of empties animated by location keys (LINEAR, the add-on's),
+    NaN where their keyed visibility hides them, read from the keys without evaluating the scene.
 
     For the add-on's trace and character empties (no parent, no constraint): their world position is
-    their keyed location."""
+    their keyed location. Float32, the keys' own precision: a long take's character set is
+    (72,000, 300, 3), 260 MB so and twice that in float64."""
     frames = np.asarray(frames, dtype=np.float64)
-    out = np.full((len(frames), len(objects), 3), np.nan)
+    out = np.full((len(frames), len(objects), 3), np.nan, dtype=np.float32)
     for m, ob in enumerate(objects):
         for axis in range(3):
             fc = anim_keys.find_fcurve(ob, "location", axis)
@@ -121,7 +122,7 @@ def sample_object_paths(scene, objects, frames) -> np.ndarray:
 
 def object_paths(scene, objects, frames) -> np.ndarray:
     """(len(frames), M, 3) world positions of objects (NaN where hidden): read from their keys when they
-    are keyed empties with no parent and no constraint (:func:`keyed_paths`), else sampled."""
+    are keyed empties with no parent and no constraint (:func:`keyed_paths`, float32), else sampled."""
     plain = all(ob.parent is None and not ob.constraints and anim_keys.find_fcurve(ob, "location", 0) is not None
                 for ob in objects)
     return keyed_paths(objects, frames) if plain else sample_object_paths(scene, objects, frames)

@@ -92,6 +92,28 @@ def test_fft_costs_match_a_direct_loop():
             assert not np.isfinite(cost)
 
 
+
+def test_float32_markers_and_chunks_give_the_same_alignment(monkeypatch):
+    """A long take's markers come as float32 (Blender's own precision) and go a few markers at a time:
+    the same offset, matches and costs as one float64 pass, and the caller's array is left as it was."""
+    markers = smooth_paths(300, 11, seed=6) / 1000.0  # metres, as the Blender layer passes them
+    joints = markers[17:, [2, 5, 9]] + np.array([0.02, 0.0, 0.01])
+    markers[40:90, 5] = np.nan
+    reference = align.find_offset(joints, markers)
+    small = markers.astype(np.float32)
+    before = small.copy()
+    monkeypatch.setattr(align, "MAX_SPECTRUM_VALUES", 3 * 513)  # 3 markers per spectrum (n_fft 1024)
+    result = align.find_offset(joints, small)
+    np.testing.assert_array_equal(small, before)
+    assert result.offset == reference.offset == 17
+    assert list(result.matches) == list(reference.matches) == [2, 5, 9]
+    assert result.residual == pytest.approx(reference.residual, abs=1e-6)
+    finite = np.isfinite(reference.costs)
+    np.testing.assert_array_equal(np.isfinite(result.costs), finite)
+    np.testing.assert_allclose(result.costs[finite], reference.costs[finite], rtol=1e-5, atol=1e-6)
+    assert result.margin == pytest.approx(reference.margin, rel=1e-3)
+    assert align.body_size(small) == pytest.approx(align.body_size(markers), rel=1e-6)
+
 def test_manual_override_keeps_the_offset():
     markers = smooth_paths(200, 6, seed=4)
     joints = markers[20:, [1, 4]]
