@@ -12,6 +12,7 @@ from ropemocap_addon.core.session import Session
 from ropemocap_addon.core.tracker import Cancelled, RopeSelection, TrackError, TrackParams, track
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
 from ropemocap_addon.core.tracker.chain import chain_order
+from ropemocap_addon.core.tracker.frame_geometry import FrameGeometry
 
 SPACING = 0.1
 
@@ -348,17 +349,27 @@ def _bare_pass(points, n_traces=10):
     return pas
 
 
+def _assign(pas, free, riding, cidx, cost, pred, geom=None):
+    """pas._assign on the frame's geometry geom (None: riding neighbours far off, equal radii, so that only
+    the steal and pair rules apply) with the free traces' predictions pred (Fr, 3)."""
+    from dataclasses import replace
+
+    if geom is None:
+        geom = _anchor_geom(free, riding, np.full((len(riding), 3), 100.0))
+    return pas._assign(free, riding, cidx, cost, replace(geom, pred=np.asarray(pred, np.float64)[None]))
+
+
 def test_a_trace_does_not_take_its_free_neighbours_marker():
     """Traces 4 and 5 free; the one point back sits on trace 5's prediction (5 mm) and 0.1 m from trace
     4's; trace 5's gates refuse it (say its radius is still small), trace 4's pass it. Taking it would
     put marker 5 on trace 4 -- then marker 4 on trace 3 ... an identity shift along the rope."""
     pas = _bare_pass([[0.105, 0.0, 0.0]])
     pred = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
-    got = pas._assign(np.array([4, 5]), np.array([3, 6]), np.array([0]), np.array([[0.3], [np.inf]]), pred)
+    got = _assign(pas, np.array([4, 5]), np.array([3, 6]), np.array([0]), np.array([[0.3], [np.inf]]), pred)
     np.testing.assert_array_equal(got, [-1, -1])
     # the same point nearer trace 4's own prediction: taken
     pas = _bare_pass([[0.02, 0.0, 0.0]])
-    got = pas._assign(np.array([4, 5]), np.array([3, 6]), np.array([0]), np.array([[0.3], [np.inf]]), pred)
+    got = _assign(pas, np.array([4, 5]), np.array([3, 6]), np.array([0]), np.array([[0.3], [np.inf]]), pred)
     np.testing.assert_array_equal(got, [0, -1])
 
 
@@ -371,20 +382,20 @@ def test_a_trace_does_not_take_the_marker_its_neighbour_predicts_to_serve_both()
     are served."""
     free, riding = np.array([8, 9]), np.array([7])
     geom = _anchor_geom(free, riding, np.array([[0.7, 0.0, 0.0]]))
-    geom["radius"] = np.array([[0.09, 0.03]])  # trace 9 seen at the frame before: its radius is γ
+    geom.radius = np.array([[0.09, 0.03]])  # trace 9 seen at the frame before: its radius is γ
     pas = _bare_pass([[0.905, 0.0, 0.0], [0.9, 0.022, 0.0]])
     pred = np.array([[0.86, -0.04, 0.0], [0.9, 0.0, 0.0]])
     cost = np.array([[1.0, np.inf], [0.3, 0.5]])
-    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    got = _assign(pas, free, riding, np.arange(2), cost, pred, geom)
     np.testing.assert_array_equal(got, [-1, 0])
     # trace 9 missing for a while: a prediction that lands on a point may do so by chance
-    geom["radius"] = np.array([[0.09, 0.06]])
-    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    geom.radius = np.array([[0.09, 0.06]])
+    got = _assign(pas, free, riding, np.arange(2), cost, pred, geom)
     np.testing.assert_array_equal(got, [0, 1])
-    geom["radius"] = np.array([[0.09, 0.03]])
+    geom.radius = np.array([[0.09, 0.03]])
     pas = _bare_pass([[0.97, 0.0, 0.0], [0.9, 0.022, 0.0]])  # the tip's point 70 mm from trace 9's prediction
     pred = np.array([[0.97, -0.2, 0.0], [0.9, 0.0, 0.0]])
-    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    got = _assign(pas, free, riding, np.arange(2), cost, pred, geom)
     np.testing.assert_array_equal(got, [0, 1])
 
 
@@ -394,21 +405,23 @@ def test_two_traces_claiming_together_keep_the_spacing_between_them():
     pas = _bare_pass([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.1, 0.0, 0.0]])
     pred = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]])
     cost = np.array([[0.1, np.inf, np.inf], [np.inf, 0.4, 0.6]])
-    got = pas._assign(np.array([4, 5]), np.array([3, 6]), np.arange(3), cost, pred)
+    got = _assign(pas, np.array([4, 5]), np.array([3, 6]), np.arange(3), cost, pred)
     np.testing.assert_array_equal(got, [0, 2])
 
 
-def _anchor_geom(free, riding, riding_pos):
-    """The parts of DefaultPass._predict_rows' geom that _assign reads: each free trace's nearest riding
-    neighbour on each side (riding_pos (Rr, 3) at the frame), and search radii of a gap of a few frames."""
+def _anchor_geom(free, riding, riding_pos, pred=None):
+    """The frame's FrameGeometry that _assign reads: each free trace's nearest riding neighbour on each
+    side (riding_pos (Rr, 3) at the frame), predictions pred (Fr, 3), search radii of a gap of a few frames."""
     at = np.searchsorted(riding, free)
     has_l, has_r = at > 0, at < len(riding)
     li, ri = np.clip(at - 1, 0, len(riding) - 1), np.clip(at, 0, len(riding) - 1)
     pl, pr = riding_pos[li][None], riding_pos[ri][None]
-    return {"has_l": has_l, "has_r": has_r, "pl": pl, "pr": pr, "radius": np.full((1, len(free)), 0.09),
-            "adj_l": has_l & (riding[li] == free - 1), "adj_r": has_r & (riding[ri] == free + 1),
-            "dl": np.where(has_l, (free - riding[li]) * SPACING, 1.0),
-            "dr": np.where(has_r, (riding[ri] - free) * SPACING, 1.0)}
+    pred = np.zeros((len(free), 3)) if pred is None else pred
+    return FrameGeometry(pred=np.asarray(pred, dtype=np.float64)[None], radius=np.full((1, len(free)), 0.09),
+                         pl=pl, pr=pr, has_l=has_l, has_r=has_r,
+                         adj_l=has_l & (riding[li] == free - 1), adj_r=has_r & (riding[ri] == free + 1),
+                         dl=np.where(has_l, (free - riding[li]) * SPACING, 1.0),
+                         dr=np.where(has_r, (riding[ri] - free) * SPACING, 1.0), lk=np.zeros(len(free), np.int64))
 
 
 def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
@@ -426,23 +439,23 @@ def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
     pred[5] = [0.5, -0.09, 0.0]  # 90 mm: gated out
     cost = np.full((6, 1), np.inf)
     cost[4, 0] = 0.5
-    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
     np.testing.assert_array_equal(got, np.full(6, -1))
     # a prediction within half a spacing is trusted (a rope hanging folded has its markers near the anchor)
     pred[4] = [0.5, 0.03, 0.0]
-    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
     np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, -1])
     # ... and so is a point out of the next marker's reach from the anchor
     pas = _bare_pass([[0.38, 0.0, 0.0]])
     pred[4] = [0.38, 0.07, 0.0]
-    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
     np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, -1])
     # ... and a claim when the trace next to the anchor gets a point of its own
     pas = _bare_pass([[0.5, 0.0, 0.0], [0.51, -0.09, 0.0]])
     pred[4] = [0.5, 0.07, 0.0]
     cost = np.full((6, 2), np.inf)
     cost[4, 0], cost[5, 1] = 0.5, 0.1
-    got = pas._assign(free, riding, np.arange(2), cost, pred, geom)
+    got = _assign(pas, free, riding, np.arange(2), cost, pred, geom)
     np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, 1])
 
 
@@ -469,12 +482,12 @@ def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
     pas.gamma, pas.gamma_max, pas.tol = 0.03, 0.5, 0.01
     riding_now = np.array([[[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]]])  # (1 frame, 2 riding, 3)
     geom = pas._predict_rows(np.array([39]), np.array([1]), np.array([0, 2]), riding_now)
-    pred = geom["pred"][0, 0]
+    pred = geom.pred[0, 0]
     reach = SPACING * 1.1 + 1e-9
     assert np.linalg.norm(pred - riding_now[0, 0]) <= reach
     assert np.linalg.norm(pred - riding_now[0, 1]) <= reach
     marker = np.array([0.1, 0.0, 0.0])
-    assert np.linalg.norm(pred - marker) < SPACING < geom["radius"][0, 0]
+    assert np.linalg.norm(pred - marker) < SPACING < geom.radius[0, 0]
 
 
 def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
@@ -485,18 +498,18 @@ def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
     cost decides as before."""
     free, riding = np.array([1, 5]), np.array([3, 4])
     geom = _anchor_geom(free, riding, np.array([[0.3, 0.0, 0.0], [0.4, 0.0, 0.0]]))
-    geom["radius"] = np.array([[0.5, 0.1]])
+    geom.radius = np.array([[0.5, 0.1]])
     pas = _bare_pass([[0.5, 0.06, 0.0]])
     pred = np.array([[0.5, 0.275, 0.0], [0.5, 0.0, 0.0]])
     cost = np.array([[0.43], [0.6]])
-    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
     np.testing.assert_array_equal(got, [-1, 0])
-    geom["radius"] = np.array([[0.15, 0.1]])  # not twice as sure
-    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    geom.radius = np.array([[0.15, 0.1]])  # not twice as sure
+    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
     np.testing.assert_array_equal(got, [0, -1])
-    geom["radius"] = np.array([[0.5, 0.1]])
+    geom.radius = np.array([[0.5, 0.1]])
     pred = np.array([[0.5, 0.03, 0.0], [0.5, -0.1, 0.0]])  # trace 1's prediction the nearer
-    got = pas._assign(free, riding, np.array([0]), cost, pred, geom)
+    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
     np.testing.assert_array_equal(got, [0, -1])
 
 
@@ -508,20 +521,20 @@ def test_a_point_between_the_riding_neighbours_of_a_waiting_trace_is_left_to_it(
     free, riding = np.array([0, 6]), np.array([5, 7])
 
     def geom(radius_0):
-        return {"has_l": np.array([False, True]), "has_r": np.array([True, True]),
-                "adj_l": np.array([False, True]), "adj_r": np.array([False, True]),
-                "dl": np.array([1.0, SPACING]), "dr": np.array([0.5, SPACING]),
-                "pl": np.array([[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]]),
-                "pr": np.array([[[0.5, 0.0, 0.0], [0.7, 0.0, 0.0]]]),
-                "radius": np.array([[radius_0, 0.25]])}
+        return FrameGeometry(has_l=np.array([False, True]), has_r=np.array([True, True]),
+                             adj_l=np.array([False, True]), adj_r=np.array([False, True]),
+                             dl=np.array([1.0, SPACING]), dr=np.array([0.5, SPACING]),
+                             pl=np.array([[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]]),
+                             pr=np.array([[[0.5, 0.0, 0.0], [0.7, 0.0, 0.0]]]),
+                             radius=np.array([[radius_0, 0.25]]), pred=np.zeros((1, 2, 3)), lk=np.zeros(2, np.int64))
 
     cost = np.array([[0.4], [np.inf]])
     pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0]])
     pas = _bare_pass([[0.6, 0.03, 0.0]])
-    np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.5)), [-1, -1])
-    np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.2)), [0, -1])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.5)), [-1, -1])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.2)), [0, -1])
     pas = _bare_pass([[0.55, 0.1, 0.0]])  # 0.18 m from marker 7: beyond its reach
-    np.testing.assert_array_equal(pas._assign(free, riding, np.array([0]), cost, pred, geom(0.5)), [0, -1])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.5)), [0, -1])
 
 
 def test_the_end_markers_back_together_are_not_taken_one_along():
@@ -532,25 +545,25 @@ def test_the_end_markers_back_together_are_not_taken_one_along():
     8's. With trace 9's prediction on the point, the claims stand (a prediction that near is trusted)."""
     free, riding = np.array([7, 8, 9]), np.array([6])
     geom = _anchor_geom(free, riding, np.array([[0.6, 0.0, 0.0]]))
-    geom["radius"] = np.full((1, 3), 0.2)
+    geom.radius = np.full((1, 3), 0.2)
     pas = _bare_pass([[0.7, 0.0, 0.0], [0.8, 0.0, 0.0]])
     cost = np.array([[0.41, np.inf], [0.71, 0.99], [0.65, 0.94]])
     pred = np.array([[0.7, 0.05, 0.0], [0.8, 0.1, 0.0], [0.8, -0.15, 0.0]])
-    np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [0, 1, -1])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.arange(2), cost, pred, geom), [0, 1, -1])
     pred = np.array([[0.7, 0.02, 0.0], [0.8, 0.1, 0.0], [0.8, 0.0, 0.0]])
-    np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [0, -1, 1])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.arange(2), cost, pred, geom), [0, -1, 1])
 
 
 def test_a_neighbour_claiming_in_the_same_frame_counts_as_riding_for_the_waiting_trace():
     """As above, but marker 7 comes back in the same frame (trace 7 claims it) instead of riding: the
     point between marker 5 and trace 7's new point is still left to trace 6."""
     free, riding = np.array([0, 6, 7]), np.array([5])
-    geom = {"has_l": np.array([False, True, True]), "has_r": np.array([True, False, False]),
-            "adj_l": np.array([False, True, False]), "adj_r": np.array([False, False, False]),
-            "dl": np.array([1.0, SPACING, 2 * SPACING]), "dr": np.array([0.5, 1.0, 1.0]),
-            "pl": np.array([[[0.5, 0.0, 0.0]] * 3]), "pr": np.array([[[0.5, 0.0, 0.0]] * 3]),
-            "radius": np.array([[0.5, 0.25, 0.1]])}
+    geom = FrameGeometry(has_l=np.array([False, True, True]), has_r=np.array([True, False, False]),
+                         adj_l=np.array([False, True, False]), adj_r=np.array([False, False, False]),
+                         dl=np.array([1.0, SPACING, 2 * SPACING]), dr=np.array([0.5, 1.0, 1.0]),
+                         pl=np.array([[[0.5, 0.0, 0.0]] * 3]), pr=np.array([[[0.5, 0.0, 0.0]] * 3]),
+                         radius=np.array([[0.5, 0.25, 0.1]]), pred=np.zeros((1, 3, 3)), lk=np.zeros(3, np.int64))
     pas = _bare_pass([[0.6, 0.03, 0.0], [0.7, 0.0, 0.0]])
     cost = np.array([[0.4, np.inf], [np.inf, np.inf], [np.inf, 0.1]])
     pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0], [0.7, 0.01, 0.0]])
-    np.testing.assert_array_equal(pas._assign(free, riding, np.arange(2), cost, pred, geom), [-1, -1, 1])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.arange(2), cost, pred, geom), [-1, -1, 1])

@@ -73,6 +73,7 @@ import numpy as np
 from .api import INVENTED, OBSERVED
 from .assign import best_assign
 from .errors import Cancelled
+from .frame_geometry import FrameGeometry
 from .geometry import carry_with_frame
 from .state import RopeArrays
 
@@ -288,8 +289,7 @@ class DefaultPass:
                     sel = crow == n_ok
                     row = slice(n_ok, n_ok + 1)
                     self.event_cache = (k + step * n_ok, free, cidx[sel], ok[:, sel], cost[:, sel],
-                                        {key: (v[row] if key in ("pred", "radius", "pl", "pr") else v)
-                                         for key, v in geom.items()})
+                                        geom.at_rows(row))
         if n_ok:
             self._fill(k, step, n_ok, riding, pidx, pts, free, geom if len(free) else None)
         if hit:
@@ -453,7 +453,7 @@ class DefaultPass:
                                        a.pos[kp, j].astype(np.float64)[None])
         return carried if ok.all() else None
 
-    def _fill(self, k, step, n_ok, riding, pidx, pts, free, geom):
+    def _fill(self, k, step, n_ok, riding, pidx, pts, free, geom: FrameGeometry | None):
         """Write rows 0..n_ok-1 of a block: riding observed, free invented."""
         a = self.a
         if step > 0:
@@ -466,7 +466,7 @@ class DefaultPass:
             a.status[sl, riding] = OBSERVED
             self.last_obs[riding] = k + step * (n_ok - 1)
         if len(free):
-            inv = self._pull_back(geom["pred"][:n_ok], geom, slice(0, n_ok))
+            inv = self._pull_back(geom.pred[:n_ok], geom, slice(0, n_ok))
             a.pos[sl, free] = inv[rows]
             a.pidx[sl, free] = -1
             a.status[sl, free] = INVENTED
@@ -508,7 +508,7 @@ class DefaultPass:
                     ok, cost = self._gate(free, geom, cidx, np.zeros(len(cidx), dtype=np.int64))
             got = np.full(len(free), -1, dtype=np.int64)
             if len(cidx):
-                got = self._assign(free, riding, cidx, np.where(ok, cost, np.inf), geom["pred"][0], geom)
+                got = self._assign(free, riding, cidx, np.where(ok, cost, np.inf), geom)
             took = got >= 0
             if took.any():
                 fj = free[took]
@@ -520,33 +520,34 @@ class DefaultPass:
                                      strict=True):
                     self.claim(j, int(tt), k, step, int(pk))
             if (~took).any():
-                inv = self._pull_back(geom["pred"], geom, slice(0, 1))[0]
+                inv = self._pull_back(geom.pred, geom, slice(0, 1))[0]
                 a.invent(k, free[~took], inv[~took])
         self.cur[(self.cur >= 0) & (self.end == k)] = -1
 
     def _assign(self, free: np.ndarray, riding: np.ndarray, cidx: np.ndarray, cost: np.ndarray,
-                pred: np.ndarray, geom: dict | None = None) -> np.ndarray:
-        """(Fr,) candidate column per free trace (-1 none) from the gated (Fr, P) cost (+inf = not allowed).
+                geom: FrameGeometry) -> np.ndarray:
+        """(Fr,) candidate column per free trace (-1 none) from the gated (Fr, P) cost (+inf = not allowed),
+        with geom the free traces' geometry at this one frame (:meth:`_predict_rows`).
 
         The most traces possible get a point, at least total cost (:func:`.assign.best_assign`), and the
         new claims keep the rope's structure among themselves: two traces claiming points in one frame with
         no riding trace between them (the gates checked each only against riding ones) may not be further
         apart than the rope between them. Of a pair that is, the dearer claim is forbidden and the
         assignment solved again. And a trace may not take a point at less than half the distance from the
-        prediction `pred` (Fr, 3) of a free neighbour (j ± 1) that gets no point here than from its own
+        prediction (geom.pred[0]) of a free neighbour (j ± 1) that gets no point here than from its own
         prediction: that is the neighbour's marker come back (its gates may still refuse it, e.g. its
         radius is small), and taking it would shift the identities along the rope. The same holds when
         the neighbour gets another point but could take this one and, seen at the frame before,
-        predicts it within γ: serving both would swap them. For the same reason (geom: the frame's
-        predictions, see :meth:`_predict_rows`) a trace with free traces between it and its nearest
-        riding neighbour may not take a point within one spacing's reach of that neighbour while the
-        trace next to the neighbour gets no point (:meth:`_next_to_anchor`).
+        predicts it within γ: serving both would swap them. For the same reason a trace with free traces
+        between it and its nearest riding neighbour may not take a point within one spacing's reach of
+        that neighbour while the trace next to the neighbour gets no point (:meth:`_next_to_anchor`).
         """
         cost = cost.copy()
         allowed = np.isfinite(cost)
         # a prediction from the frame before (its search radius is still γ): one that lands on a point
         # is that point's marker; after a longer gap one may land on another marker by chance
-        fresh = (geom["radius"][0] <= self.gamma * (1.0 + 1e-9)) if geom is not None else np.zeros(len(free), bool)
+        pred = geom.pred[0]
+        fresh = geom.radius[0] <= self.gamma * (1.0 + 1e-9)
         stretch, tol = self.res.stretch, self.tol
         for _ in range(2 * len(free)):
             got = best_assign(cost)
@@ -570,11 +571,11 @@ class DefaultPass:
                     if len(hit):
                         stolen = int(rows[hit[0]])
                         break
-                if stolen < 0 and geom is not None:
-                    stolen = self._taken_from_surer(rows, got, p, pred, geom["radius"][0], allowed)
-                if stolen < 0 and geom is not None:
+                if stolen < 0:
+                    stolen = self._taken_from_surer(rows, got, p, pred, geom.radius[0], allowed)
+                if stolen < 0:
                     stolen = self._taken_between(free, rows, got, p, geom)
-                if stolen < 0 and geom is not None:
+                if stolen < 0:
                     stolen = self._next_to_anchor(free, riding, rows, got, p, d_own, geom)
                 if stolen >= 0:
                     cost[stolen, got[stolen]] = np.inf
@@ -613,7 +614,7 @@ class DefaultPass:
                 return r
         return -1
 
-    def _taken_between(self, free, rows, got, p, geom) -> int:
+    def _taken_between(self, free, rows, got, p, geom: FrameGeometry) -> int:
         """The row of a claim of a point within reach of both neighbours of another free trace m that
         gets nothing (m - 1 and m + 1 each riding, or claiming a point in this frame), by a trace whose
         search radius is the larger; -1 when none. Such a point is marker m come back, even while m's
@@ -623,13 +624,13 @@ class DefaultPass:
         if len(waiting) == 0:
             return -1
         claimed_at = {int(free[r]): p[i] for i, r in enumerate(rows.tolist())}
-        radius = geom["radius"][0]
+        radius = geom.radius[0]
         stretch = 1.0 + self.res.stretch
         sides = []  # (row of m, left point, right point, reach left, reach right)
         for u in waiting.tolist():
             m = int(free[u])
-            left = geom["pl"][0, u] if geom["adj_l"][u] else claimed_at.get(m - 1)
-            right = geom["pr"][0, u] if geom["adj_r"][u] else claimed_at.get(m + 1)
+            left = geom.pl[0, u] if geom.adj_l[u] else claimed_at.get(m - 1)
+            right = geom.pr[0, u] if geom.adj_r[u] else claimed_at.get(m + 1)
             if left is not None and right is not None:
                 sides.append((u, left, right, (self.arc[m] - self.arc[m - 1]) * stretch + self.tol,
                               (self.arc[m + 1] - self.arc[m]) * stretch + self.tol))
@@ -640,7 +641,7 @@ class DefaultPass:
                     return r
         return -1
 
-    def _next_to_anchor(self, free, riding, rows, got, p, d_own, geom) -> int:
+    def _next_to_anchor(self, free, riding, rows, got, p, d_own, geom: FrameGeometry) -> int:
         """The row of a claim (rows (n,) of free traces that got points p (n, 3), squared distances
         d_own (n,) from their predictions) two or more markers from its nearest riding neighbour on
         some side (the anchor), of a point within reach of the anchor as the marker next to it would
@@ -656,7 +657,7 @@ class DefaultPass:
         at = np.searchsorted(riding, free[rows])
         j = free[rows]
         reach_of = (1.0 + self.res.stretch)
-        for side, has, anchor_at in ((-1, geom["has_l"], geom["pl"][0]), (1, geom["has_r"], geom["pr"][0])):
+        for side, has, anchor_at in ((-1, geom.has_l, geom.pl[0]), (1, geom.has_r, geom.pr[0])):
             ok = has[rows]
             if len(riding) == 0 or not ok.any():
                 continue
@@ -686,11 +687,9 @@ class DefaultPass:
         return -1
 
     def _predict_rows(self, frames: np.ndarray, free: np.ndarray, riding: np.ndarray, riding_pts: np.ndarray,
-                      lk: np.ndarray | None = None):
-        """Predictions of the free traces at `frames` (n,) given the riding traces' points there.
-
-        Returns a dict: pred (n, Fr, 3) float64, radius (n, Fr), the nearest riding neighbours' positions
-        pl/pr (n, Fr, 3) with has_l/has_r (Fr,), arc distances dl/dr (Fr,), lk (Fr,) last observed frame.
+                      lk: np.ndarray | None = None) -> FrameGeometry:
+        """Predictions of the free traces at `frames` (n,) given the riding traces' points there (n, Rr, 3),
+        with their nearest riding neighbours and search radii (:class:`.frame_geometry.FrameGeometry`).
         Prediction: α·(own constant velocity) + (1 − α)·(last position moved as the nearest riding
         neighbours moved since then, weighted by arc length), α = 1/gap; for a trace missing
         PULL_BACK_GATE_SECONDS or more, pulled within reach of those neighbours (:meth:`_pull_back`).
@@ -732,9 +731,6 @@ class DefaultPass:
         self._end_local_frames(free, riding, riding_pts, lk, p_last, struct, growth)
         pred = alpha[:, :, None] * own + (1.0 - alpha)[:, :, None] * struct
         radius = np.minimum(self.gamma * (1.0 + growth[None, :] * (g - 1.0)), self.gamma_max)
-        geom = {"pred": pred, "radius": radius, "pl": pl, "pr": pr, "has_l": has_l, "has_r": has_r,
-                "adj_l": has_l & (ln == free - 1), "adj_r": has_r & (rn == free + 1), "dl": dl, "dr": dr,
-                "lk": lk}
         # after a long gap the carried position can drift far off (the neighbours' displacement since the
         # last sight is from where they were then, which may itself have been an estimate), and a
         # prediction more than gamma_max from a marker that is back beside its neighbours never finds
@@ -749,7 +745,8 @@ class DefaultPass:
             cols = cols[far_l | far_r]
         if len(cols):
             pred[:, cols] = self._into_both_reaches(pred[:, cols], pl[:, cols], pr[:, cols], dl[cols], dr[cols])
-        return geom
+        return FrameGeometry(pred=pred, radius=radius, pl=pl, pr=pr, has_l=has_l, has_r=has_r,
+                             adj_l=has_l & (ln == free - 1), adj_r=has_r & (rn == free + 1), dl=dl, dr=dr, lk=lk)
 
     def _end_local_frames(self, free, riding, riding_pts, lk, p_last, struct, growth):
         """Traces seen from one side only (a rope end, or the last few markers all missing): carry
@@ -789,13 +786,13 @@ class DefaultPass:
         """+1 when the pass runs forward (frames after lk), -1 backward."""
         return np.where(frames[0] >= lk, 1, -1)
 
-    def _gate(self, free, geom, cidx, crow):
+    def _gate(self, free, geom: FrameGeometry, cidx, crow):
         """(Fr, P) ok mask and cost of candidate points cidx (at block rows crow) for the free traces."""
         cpos = np.take(self.points, cidx, axis=0).astype(np.float64)  # (P, 3)
-        pred = geom["pred"][crow]  # (P, Fr, 3)
+        pred = geom.pred[crow]  # (P, Fr, 3)
         diff = cpos[:, None, :] - pred
         dist = np.sqrt(np.einsum("pfc,pfc->pf", diff, diff)).T  # (Fr, P)
-        radius = geom["radius"][crow].T
+        radius = geom.radius[crow].T
         ok = dist <= radius
         near = np.flatnonzero(ok.any(axis=0))
         if len(near) == 0:
@@ -810,17 +807,17 @@ class DefaultPass:
             return ok, cost
         return self._gate_near(free, geom, cidx, crow, cpos, ok, dist / radius)
 
-    def _gate_near(self, free, geom, cidx, crow, cpos, ok, cost):
+    def _gate_near(self, free, geom: FrameGeometry, cidx, crow, cpos, ok, cost):
         """The structural gates of :meth:`_gate` on candidates already within radius of some trace."""
         stretch, tol = self.res.stretch, self.tol
-        has_l, has_r, dl, dr = geom["has_l"], geom["has_r"], geom["dl"], geom["dr"]
-        dvl = cpos[:, None, :] - geom["pl"][crow]
+        has_l, has_r, dl, dr = geom.has_l, geom.has_r, geom.dl, geom.dr
+        dvl = cpos[:, None, :] - geom.pl[crow]
         to_l = np.sqrt(np.einsum("pfc,pfc->pf", dvl, dvl)).T
-        dvr = cpos[:, None, :] - geom["pr"][crow]
+        dvr = cpos[:, None, :] - geom.pr[crow]
         to_r = np.sqrt(np.einsum("pfc,pfc->pf", dvr, dvr)).T
         ok &= ~has_l[:, None] | (to_l <= (dl * (1.0 + stretch) + tol)[:, None])
         ok &= ~has_r[:, None] | (to_r <= (dr * (1.0 + stretch) + tol)[:, None])
-        adj_l, adj_r = geom["adj_l"], geom["adj_r"]
+        adj_l, adj_r = geom.adj_l, geom.adj_r
         # relative rest-spacing error to the adjacent observed neighbours (_spacing_error)
         def spacing_err(to, d):
             return _spacing_error(to / d[:, None] - 1.0)
@@ -836,7 +833,7 @@ class DefaultPass:
         # trace never had the choice): then the trace's sight before the short fragment counts
         tl = self.tl
         ct = tl.point_tracklet[cidx]
-        lk = geom["lk"]
+        lk = geom.lk
 
         def seen_at(frames):  # (Fr, P): candidate tracklet exists at each trace's frame
             return (tl.first[ct][None, :] <= frames[:, None]) & (frames[:, None] <= tl.last[ct][None, :])
@@ -848,12 +845,11 @@ class DefaultPass:
                 ok[i] &= ~np.isin(ct, np.fromiter(self.banned[j], dtype=np.int64))
         return ok, cost + err
 
-    def _pull_back(self, pred, geom, rows):
+    def _pull_back(self, pred, geom: FrameGeometry, rows):
         """Invented positions: predictions pulled within reach (rest spacing·(1+stretch)) of the
         nearest riding neighbours, onto one ball then the other. pred (n, Fr, 3) -> same shape."""
         p = pred
-        for has, anchor, d in ((geom["has_l"], geom["pl"][rows], geom["dl"]), (geom["has_r"], geom["pr"][rows],
-                                                                                 geom["dr"])):
+        for has, anchor, d in ((geom.has_l, geom.pl[rows], geom.dl), (geom.has_r, geom.pr[rows], geom.dr)):
             if not has.any():
                 continue
             v = p - anchor
