@@ -176,12 +176,15 @@ def longest_chords(session, tracklets, init_points: np.ndarray, k0: int) -> np.n
     pts[~alive] = np.nan
     d = np.sqrt(((pts[:, :, None, :] - pts[:, None, :, :]) ** 2).sum(axis=3))  # (n, R, R), NaN unseen
     # a high percentile, not the maximum: the maximum of thousands of noisy chords overshoots the rope,
-    # and a spacing too long loosens every bound built on it (as state.refine_rest_spacing). The unseen
-    # sort first; of the c seen, the one REST_PERCENTILE % of the way up (np.nanpercentile's 'lower').
+    # and a spacing too long loosens every bound built on it (the estimator of state.refine_rest_spacing:
+    # np.percentile's, interpolated between the two nearest of the seen chords; the unseen sort first)
     seen = np.count_nonzero(np.isfinite(d), axis=0)  # (R, R), >= 1: k0
     d = np.sort(np.where(np.isfinite(d), d, -np.inf), axis=0)
-    rank = len(frames) - seen + np.floor(REST_PERCENTILE / 100.0 * (seen - 1)).astype(np.int64)
-    return np.take_along_axis(d, rank[None], axis=0)[0]
+    rank = REST_PERCENTILE / 100.0 * (seen - 1)  # among the seen
+    below = np.floor(rank).astype(np.int64)
+    lo = np.take_along_axis(d, (len(frames) - seen + below)[None], axis=0)[0]
+    hi = np.take_along_axis(d, (len(frames) - seen + np.minimum(below + 1, seen - 1))[None], axis=0)[0]
+    return lo + (rank - below) * (hi - lo)
 
 
 def rope_order(session, tracklets, init_points, k0: int, res, positions: np.ndarray, notes: list) -> np.ndarray:
