@@ -169,7 +169,9 @@ def give_back_freed_memory() -> None:
         trim(0)
 
 
-def _remove(armature) -> None:
+def remove_armature(armature) -> None:
+    """Delete an armature object with its armature data and action when nothing else uses them
+    (a long take's skeleton keys weigh hundreds of megabytes)."""
     data = armature.data
     action = armature.animation_data.action if armature.animation_data else None
     bpy.data.objects.remove(armature)
@@ -200,7 +202,7 @@ def import_in_stretches(path, import_file, *, length: int = STRETCH_FRAMES, bake
                 main, keys, blocks = armature, these, [values]
                 start = float(frames[0]) if frames is not None and len(frames) else 1.0
             else:
-                _remove(armature)
+                remove_armature(armature)
                 if these != keys:
                     raise ValueError(f"{path}: a stretch of the file animates other channels than its first")
                 blocks.append(_continue_rotations(main, keys, blocks[-1][-1], values)[1:].astype(np.float32))

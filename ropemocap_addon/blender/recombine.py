@@ -468,14 +468,7 @@ def guess_bvh_scale(context, armature, markers, capture_fps: float, skeleton_fps
                             "give it (metres per unit)") from None
 
 
-def _remove_armature(armature) -> None:
-    data = armature.data
-    action = armature.animation_data.action if armature.animation_data else None
-    bpy.data.objects.remove(armature)
-    if data is not None and data.users == 0:
-        bpy.data.armatures.remove(data)
-    if action is not None and action.users == 0:
-        bpy.data.actions.remove(action)  # a long take's skeleton keys weigh hundreds of megabytes
+_remove_armature = long_bvh.remove_armature
 
 
 def remove_skeletons(take) -> None:

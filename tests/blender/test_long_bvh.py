@@ -23,7 +23,7 @@ if importlib.util.find_spec("bpy") is not None:
     import bpy
     from mathutils import Euler
 
-    from ropemocap_addon.blender import anim_keys, long_bvh, recombine
+    from ropemocap_addon.blender import anim_keys, long_bvh
 
 JOINTS = (("Spine", "0.0 10.0 0.0", "Zrotation Xrotation Yrotation"),
           ("LeftHand", "-40.0 20.0 5.0", "Xrotation Yrotation Zrotation"),
@@ -122,7 +122,7 @@ def test_stretches_give_what_one_import_gives(scene, tmp_path, bake):
     whole = import_file(path)
     expected = curves(whole)
     name = whole.name
-    recombine._remove_armature(whole)
+    long_bvh.remove_armature(whole)
     armature = long_bvh.import_in_stretches(path, import_file, length=37, bake=bake)
     assert armature.name == name  # as one import names it; the other stretches' armatures are gone
     assert [ob for ob in bpy.data.objects if ob.type == 'ARMATURE'] == [armature]
