@@ -400,13 +400,22 @@ def test_a_trace_does_not_take_the_marker_its_neighbour_predicts_to_serve_both()
 
 
 def test_two_traces_claiming_together_keep_the_spacing_between_them():
-    """Traces 4 and 5 free with no riding trace between them; the cheapest points are 0.3 m apart (rope
-    between them 0.1 m): the dearer claim is dropped, the nearer point taken instead."""
-    pas = _bare_pass([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.1, 0.0, 0.0]])
-    pred = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]])
-    cost = np.array([[0.1, np.inf, np.inf], [np.inf, 0.4, 0.6]])
-    got = _assign(pas, np.array([4, 5]), np.array([3, 6]), np.arange(3), cost, pred)
-    np.testing.assert_array_equal(got, [0, 2])
+    """Online, a rope swinging at up to 3 m/s is hidden whole (its bottom half from frame 109 to 160, its
+    top half from 122 to 145) but for markers 1 and 8, seen for two frames at 134. Nothing rides, so
+    each claim is gated only by its search radius, and trace 7's (lost the longer) passes marker 8's
+    point: taken together with trace 1's claim of marker 1, the two would be further apart than the six
+    spacings of rope between traces 1 and 7. That claim is dropped and marker 8 goes to trace 8."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=3.0)
+    dense = true.copy()
+    dense[109:160, 5:10] = np.nan
+    dense[122:145, 0:5] = np.nan
+    dense[134:136, [1, 8]] = true[134:136, [1, 8]]
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
+    check_labels(s, dense, r)
+    assert np.all(r.rope_status[134:136, [1, 8]] == OBSERVED)
 
 
 def _anchor_geom(free, riding, riding_pos, pred=None):
@@ -491,26 +500,22 @@ def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
 
 
 def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
-    """A jump rope's end (trace 1) lost half a second, its search radius at 0.5 m, and trace 5, hidden
-    for two frames, radius 0.1 m. Marker 5 comes back 60 mm from trace 5's prediction and 215 mm from
-    trace 1's; both gates pass it. By cost (distance over radius: 0.43 against 0.6) trace 1 would take
-    it; trace 5 is the surer, and takes it. With radii alike, or trace 1's prediction the nearer, the
-    cost decides as before."""
-    free, riding = np.array([1, 5]), np.array([3, 4])
-    geom = _anchor_geom(free, riding, np.array([[0.3, 0.0, 0.0], [0.4, 0.0, 0.0]]))
-    geom.radius = np.array([[0.5, 0.1]])
-    pas = _bare_pass([[0.5, 0.06, 0.0]])
-    pred = np.array([[0.5, 0.275, 0.0], [0.5, 0.0, 0.0]])
-    cost = np.array([[0.43], [0.6]])
-    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
-    np.testing.assert_array_equal(got, [-1, 0])
-    geom.radius = np.array([[0.15, 0.1]])  # not twice as sure
-    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
-    np.testing.assert_array_equal(got, [0, -1])
-    geom.radius = np.array([[0.5, 0.1]])
-    pred = np.array([[0.5, 0.03, 0.0], [0.5, -0.1, 0.0]])  # trace 1's prediction the nearer
-    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
-    np.testing.assert_array_equal(got, [0, -1])
+    """Online, a rope swinging at up to 7 m/s loses its end markers 5-9 at frame 40; marker 8 is seen
+    once, at 94, and is back for good at 100 (5 at 101, 6 and 9 at 107, 7 at 109). At 100 the rope end
+    (trace 9, lost for 60 frames) has the largest search radius, so by distance over radius its claim
+    of marker 8's point is the cheaper; trace 8, seen six frames before, has a radius several times
+    smaller and predicts the point nearer: the surer trace takes it, and trace 9 its own marker later."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=7.0)
+    dense = true.copy()
+    for j, back in ((5, 101), (6, 107), (7, 109), (8, 100), (9, 107)):
+        dense[40:back, j] = np.nan
+    dense[94, 8] = true[94, 8]
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
+    vis = check_labels(s, dense, r)
+    np.testing.assert_array_equal(r.rope_status == OBSERVED, vis)
 
 
 def test_a_point_between_the_riding_neighbours_of_a_waiting_trace_is_left_to_it():
@@ -538,20 +543,26 @@ def test_a_point_between_the_riding_neighbours_of_a_waiting_trace_is_left_to_it(
 
 
 def test_the_end_markers_back_together_are_not_taken_one_along():
-    """A rope's last three markers back at once after a gap, trace 6 riding at x = 0.6 m: trace 7 takes
-    marker 7's point (its prediction 50 mm off); trace 9, 150 mm off, could take marker 8's point more
-    cheaply than trace 8 (100 mm off), while marker 9's point passes nobody's gates. Marker 8's point is
-    one spacing from trace 7's new point, as marker 8 would be, and trace 8 gets nothing: it is trace
-    8's. With trace 9's prediction on the point, the claims stand (a prediction that near is trusted)."""
-    free, riding = np.array([7, 8, 9]), np.array([6])
-    geom = _anchor_geom(free, riding, np.array([[0.6, 0.0, 0.0]]))
-    geom.radius = np.full((1, 3), 0.2)
-    pas = _bare_pass([[0.7, 0.0, 0.0], [0.8, 0.0, 0.0]])
-    cost = np.array([[0.41, np.inf], [0.71, 0.99], [0.65, 0.94]])
-    pred = np.array([[0.7, 0.05, 0.0], [0.8, 0.1, 0.0], [0.8, -0.15, 0.0]])
-    np.testing.assert_array_equal(_assign(pas, free, riding, np.arange(2), cost, pred, geom), [0, 1, -1])
-    pred = np.array([[0.7, 0.02, 0.0], [0.8, 0.1, 0.0], [0.8, 0.0, 0.0]])
-    np.testing.assert_array_equal(_assign(pas, free, riding, np.arange(2), cost, pred, geom), [0, -1, 1])
+    """Online, a rope swinging at up to 2 m/s loses its end markers 6-9 from frame 107 (marker 5 with them
+    until 150); marker 7 is seen once, at frame 140; markers 6 and 7 come back at 200, 8 and 9 at 205.
+    Every prediction of the end is off by more than a spacing by then, and the search radii are large:
+    of the traces claiming together, the one whose prediction is the nearer its point (trace 7, seen
+    later) anchors the others, so trace 8 may not take marker 9's point (one marker along, a point
+    within one spacing of the anchor as marker 8 would be) while trace 9 waits. Every trace takes its
+    own marker back, on the frame it comes back."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=2.0)
+    dense = true.copy()
+    dense[107:150, 5] = np.nan
+    dense[107:200, 6:8] = np.nan
+    dense[140, 7] = true[140, 7]
+    dense[107:205, 8:10] = np.nan
+    s = session_of(dense, ids=False)
+    sel = RopeSelection(kind="points", point_indices=np.arange(s.offsets[0], s.offsets[0] + 10))
+    r = track(s, sel, 0, TrackParams(online=True))
+    vis = check_labels(s, dense, r)
+    np.testing.assert_array_equal(r.rope_status == OBSERVED, vis)
 
 
 def test_a_neighbour_claiming_in_the_same_frame_counts_as_riding_for_the_waiting_trace():
