@@ -17,20 +17,25 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core import corrections as cx
 from ..core.tracker.api import OBSERVED
 from . import marker_slots, result_store, session_store, tags, timeline
-from .track_ops import UserError, _frame_index, _take, _trace_objects, params_from, show_result
+from .track_ops import UserError, _frame_index, _take, params_from, show_result
 
 
 class State:
     """What a correction works on, gathered from the scene: the take, its points, the stored result with and
     without the stored corrections, and the current frame's index."""
 
-    def __init__(self, context):
+    def __init__(self, context, apply: bool = True):
         self.take = _take(context)
         try:
             self.session, self.options = session_store.load(self.take)
-            self.result, self.raw, self.fixes = result_store.corrected(self.take, self.session)
+            if apply:
+                self.result, self.raw, self.fixes = result_store.corrected(self.take, self.session)
+            else:  # (Clear Corrections: it must work even when the stored ones no longer fit the take)
+                self.raw = self.result = result_store.load_result(self.take, self.session)
+                self.fixes = []
         except (LookupError, cx.CorrectionError) as exc:
-            raise UserError(str(exc)) from exc
+            raise UserError(f"{exc}; Clear Corrections forgets them" if isinstance(exc, cx.CorrectionError)
+                            else str(exc)) from exc
         self.scene_frame = context.scene.frame_current
         self.k = _frame_index(self.session, self.options, self.scene_frame)
 
@@ -102,9 +107,12 @@ class _CorrectionOperator:
         props = getattr(context.scene, "ropemocap", None)
         return props is not None and tags.is_take(props.take) and result_store.has_result(props.take)
 
+    #: whether the stored corrections are applied before the operator runs
+    applies_stored = True
+
     def execute(self, context):
         try:
-            state = State(context)
+            state = State(context, apply=self.applies_stored)
             line = self.run(context, state)
         except UserError as exc:
             self.report({'ERROR'}, str(exc))
@@ -324,11 +332,13 @@ class ROPEMOCAP_OT_clear_corrections(_CorrectionOperator, bpy.types.Operator):
 
     bl_idname = "ropemocap.clear_corrections"
     bl_label = "Clear Corrections"
+    applies_stored = False
 
     def run(self, context, state):
-        n = len(state.fixes)
-        state.fixes = []
-        result_store.save_corrections(state.take, [], traces=state.raw.n_traces)
+        try:
+            n = str(len(result_store.load_corrections(state.take)))
+        except cx.CorrectionError:
+            n = "the unreadable"
         line = correct(context, state, [])
         return f"{n} correction(s) cleared. {line}"
 
@@ -385,10 +395,6 @@ def corrections_of(take) -> list[str]:
         return [cx.describe(c) for c in result_store.load_corrections(take)]
     except cx.CorrectionError as exc:
         return [str(exc)]
-
-
-def trace_objects(take):
-    return _trace_objects(take)
 
 
 class ROPEMOCAP_MT_corrections(bpy.types.Menu):

@@ -112,10 +112,6 @@ def describe(c: Correction) -> str:
     return f"trace {c.trace + 1} not observed, {span}"
 
 
-def touched_frames(c: Correction) -> tuple[int, int]:
-    return int(c.frame_from), int(c.frame_to)
-
-
 # --- JSON -------------------------------------------------------------------------------------------------
 
 def to_dict(c: Correction) -> dict:

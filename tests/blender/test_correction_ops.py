@@ -252,3 +252,15 @@ def test_operators_are_undoable_and_in_the_object_menu():
         if cls is not correction_ops.ROPEMOCAP_OT_export_corrections:  # writes a file, changes no data
             assert "UNDO" in cls.bl_options, cls.__name__
     assert correction_ops.menu_func in bpy.types.VIEW3D_MT_object._dyn_ui_initialize()
+
+
+def test_corrections_that_no_longer_fit_are_kept_and_can_be_cleared(tracked):
+    scene, take, session, _rope = tracked
+    result_store.save_corrections(take, [cx.NotObserved(20, 10, 12)])  # a trace this run does not have
+    with pytest.raises(RuntimeError, match="tracked with 8 traces.*Clear Corrections forgets them"):
+        bpy.ops.ropemocap.delete_samples(trace=1)
+    assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}  # built without them, a warning, and they are kept
+    assert result_store.load_corrections(take) == [cx.NotObserved(20, 10, 12)]
+    assert bpy.ops.ropemocap.clear_corrections() == {"FINISHED"}
+    assert result_store.load_corrections(take) == []
+    assert bpy.ops.ropemocap.delete_samples(trace=1) == {"FINISHED"}
