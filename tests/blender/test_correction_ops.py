@@ -264,3 +264,61 @@ def test_corrections_that_no_longer_fit_are_kept_and_can_be_cleared(tracked):
     assert bpy.ops.ropemocap.clear_corrections() == {"FINISHED"}
     assert result_store.load_corrections(take) == []
     assert bpy.ops.ropemocap.delete_samples(trace=1) == {"FINISHED"}
+
+
+SAMPLE = __import__("pathlib").Path(__file__).resolve().parents[2] / "sample_sessions" / "jump_rope.csv"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SAMPLE.exists(), reason="sample_sessions/jump_rope.csv not generated yet")
+def test_a_swap_on_the_jump_rope_sample_is_fixed_against_its_ground_truth(clean_scene):
+    """The sample's truth says which rope marker every point is: after a swap of two traces made in the stored
+    result, Swap Traces at the swap frame gives each trace its true marker again, on every frame; undo brings
+    the swap back."""
+    from ropemocap_addon.core.synth import Truth
+
+    truth = Truth.load(SAMPLE.with_suffix(".truth.npz"))
+    assert bpy.ops.ropemocap.import_session(filepath=str(SAMPLE)) == {"FINISHED"}
+    take = clean_scene.ropemocap.take
+    first = int(truth.frame_numbers[0])
+    clean_scene.frame_set(1 + truth.idle_frame - first)
+    for ob in bpy.context.view_layer.objects:
+        ob.select_set(ob.get("ropemocap_fragment") in set(truth.rope_names_at_idle))
+    assert bpy.ops.ropemocap.set_rope_markers() == {"FINISHED"}
+    assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
+    session = session_store.load(take)[0]
+
+    def true_markers(result):
+        p = result.rope_point_index
+        return np.where(p >= 0, truth.point_marker[np.maximum(p, 0)], -1)
+
+    def right(result):
+        """Share of observed samples on their trace's true marker (trace j's marker: the one it has at idle)."""
+        m = true_markers(result)
+        own = m[truth.idle_index]
+        seen = m >= 0
+        return float(np.mean(m[seen] == np.broadcast_to(own, m.shape)[seen]))
+
+    tracked = result_store.load_result(take, session)
+    assert right(tracked) > 0.99
+    a, b = 6, 7
+    both = (tracked.rope_status[:, a] == OBSERVED) & (tracked.rope_status[:, b] == OBSERVED)
+    k = int(np.flatnonzero(both[truth.idle_index + 240:])[0]) + truth.idle_index + 240
+    make = replace(tracked, rope=tracked.rope.copy(), rope_status=tracked.rope_status.copy(),
+                   rope_point_index=tracked.rope_point_index.copy())
+    for arr in (make.rope, make.rope_status, make.rope_point_index):
+        arr[k:, [a, b]] = arr[k:, [b, a]]
+    result_store.save_result(take, make)
+    assert bpy.ops.ropemocap.clear_corrections() == {"FINISHED"}
+    assert right(result_store.corrected(take, session)[0]) < right(tracked) - 0.05
+    clean_scene.frame_set(1 + int(session.frame_numbers[k]) - first)
+    bpy.ops.ed.undo_push(message="before swap")
+    assert bpy.ops.ropemocap.swap_traces('EXEC_DEFAULT', True, trace_a=a + 1, trace_b=b + 1) == {"FINISHED"}
+    fixed = result_store.corrected(bpy.context.scene.ropemocap.take, session)[0]
+    end = cx.both_observed_run_end(make, a, b, k)
+    np.testing.assert_array_equal(true_markers(fixed)[k:end + 1, [a, b]], true_markers(tracked)[k:end + 1, [a, b]])
+    assert (true_markers(fixed)[k:end + 1, a] == true_markers(tracked)[truth.idle_index, a]).mean() > 0.99
+    bpy.ops.ed.undo()
+    take = bpy.context.scene.ropemocap.take
+    assert result_store.load_corrections(take) == []
+    assert right(result_store.corrected(take, session)[0]) < right(tracked) - 0.05
