@@ -16,36 +16,58 @@ from .track_ops import UserError, _frame_index, _select_only, _take, params_from
 
 
 def detect_rope_markers(context):
-    """Find the rope at the current frame with the tracker's detector, select and store its markers.
+    """Find the rope with the tracker's detector, select and store its markers.
 
-    Returns (fragment names in rope order, the detector's note), or None when
-    this tracker build has no separate detector (then Track Rope detects).
+    At the current frame when the rope found there hangs still through the init window; otherwise (the
+    detector refuses there, or the rope moves) at the frame `--init-frame auto` picks, where the rope found
+    in the take's motion is stillest with every marker seen: the scene goes to that frame.
+    Returns (fragment names in rope order, the detector's note, why the current frame was left or None),
+    or None when this tracker build has no separate detector (then Track Rope detects).
     Raises UserError when the detector is unsure (its message says why).
     """
     take = _take(context)
     session, options = session_store.load(take)
-    k = _frame_index(session, options, context.scene.frame_current)
+    here = context.scene.frame_current
+    k = _frame_index(session, options, here)
     try:
         from ..core.tracker.params import resolve
-        from ..core.tracker.selection import detect_rope
+        from ..core.tracker.selection import auto_init_frame, detect_rope, rope_still_at
     except ImportError:
         return None
-    res = resolve(params_from(context.scene.ropemocap), session.fps, session.metres_per_unit, session.n_frames - k)
+    params = params_from(context.scene.ropemocap)
+    res = resolve(params, session.fps, session.metres_per_unit, session.n_frames - k)
+    left = None
     try:
         point_indices, note = detect_rope(session, k, res)
+        still, why = rope_still_at(session, point_indices, k, res)
     except CommandError as exc:
-        raise UserError(str(exc)) from exc
+        still, why = False, f"no rope found there ({exc})"
+    if not still:
+        try:
+            frame_no, note, point_indices = auto_init_frame(session, params)
+        except CommandError as exc:
+            raise UserError(str(exc)) from exc
+        k = session.frame_index(frame_no)
+        target = int(timeline.scene_frames(session.frame_numbers[k:k + 1], options["start_frame"])[0])
+        left = f"frame {timeline.take_frame_text(take, here)} is not still: {why}"
+        context.scene.frame_set(target)
     lanes = session_store.fragment_lanes(take)
     by_lane = marker_slots.objects_by_lane(take)
     found = [by_lane.get(int(lanes[session.fragment_ids[i]])) for i in point_indices if session.fragment_ids[i] >= 0]
     found = [ob for ob in found if ob is not None]
-    names, _absent, _others = pick_rope_markers(context, found)
+    try:
+        names, _absent, _others = pick_rope_markers(context, found)
+    except UserError:
+        if left is not None:
+            context.scene.frame_set(here)  # a refusal leaves the scene as it was
+        raise
     _select_only(context, take, found)
-    return names, note
+    return names, note, left
 
 
 class ROPEMOCAP_OT_auto_detect_rope(bpy.types.Operator):
-    """Find the rope's markers automatically at the current frame (the rope should hang or lie still)"""
+    """Find the rope's markers automatically (at the current frame when the rope hangs still there, else at \
+the frame where it is stillest with every marker seen)"""
 
     bl_idname = "ropemocap.auto_detect_rope"
     bl_label = "Auto-detect Rope"
@@ -65,11 +87,12 @@ class ROPEMOCAP_OT_auto_detect_rope(bpy.types.Operator):
             at = timeline.take_frame_text(props.take, props.init_frame)
             self.report({'INFO'}, f"Track Rope will find the rope by itself at frame {at}")
             return {'FINISHED'}
-        names, note = found
+        names, note, left = found
         at = timeline.take_frame_text(props.take, props.init_frame)
+        if left is not None:
+            self.report({'INFO'}, f"{left}; moved to frame {at}: {note}")
         self.report({'INFO'}, f"Found {len(names)} rope markers at frame {at} (selected): {note}")
         return {'FINISHED'}
-
 
 classes = (
     ROPEMOCAP_OT_auto_detect_rope,

@@ -61,6 +61,8 @@ class SeedResult:
     facts: dict = field(default_factory=dict)
     #: why the tracker failed on the untouched take, or None
     error: str | None = None
+    #: --auto-detect: what `--select-auto --init-frame auto` picked and the tracking from it (auto_detect_seed)
+    auto: dict | None = None
 
     @property
     def failed(self) -> bool:
@@ -99,8 +101,9 @@ def tracker_kwargs(track_args: list[str]) -> tuple[dict, str]:
     return kwargs, label + (f" ({', '.join(extras)})" if extras else "")
 
 
-def run_seed(seed: int, kwargs: dict, label: str, per_case: int) -> SeedResult:
-    """Generate, track, score and gap-test one seed's take (what one worker does)."""
+def run_seed(seed: int, kwargs: dict, label: str, per_case: int, auto: bool = False) -> SeedResult:
+    """Generate, track, score and gap-test one seed's take (what one worker does); with `auto`, also
+    auto-detect the rope and track from that (auto_detect_seed)."""
     from ..synth.random_take import generate_random
 
     t0 = time.perf_counter()
@@ -119,26 +122,56 @@ def run_seed(seed: int, kwargs: dict, label: str, per_case: int) -> SeedResult:
     records, _runs = accuracy.run_gaps(f"seed {seed}", session, truth, GAP_CASES, per_case, {label: kwargs},
                                        seed=seed, notes=notes, log=lambda _s: None)
     t3 = time.perf_counter()
+    seconds = {"generate": t1 - t0, "track": t2 - t1, "gaps": t3 - t2}
+    found = None
+    if auto:
+        found = auto_detect_seed(session, truth, kwargs, first)
+        seconds["auto"] = time.perf_counter() - t3
     return SeedResult(seed=seed, kind=facts["kind"], fps=float(session.fps), units=session.units,
                       markers=truth.rope.shape[1], frames=session.n_frames, scores=scores, records=records,
-                      notes=notes, seconds={"generate": t1 - t0, "track": t2 - t1, "gaps": t3 - t2},
-                      facts={**facts, "rope_speed_m_s": truth.metadata["rope_speed_m_s"]}, error=error)
+                      notes=notes, seconds=seconds,
+                      facts={**facts, "rope_speed_m_s": truth.metadata["rope_speed_m_s"]}, error=error, auto=found)
 
 
-def run_all(seeds, kwargs: dict, label: str, per_case: int, jobs: int) -> list[SeedResult]:
+def auto_detect_seed(session, truth, kwargs: dict, first: int) -> dict:
+    """`--select-auto --init-frame auto` on one take -> {refused (its message or None), frame, picked (points),
+    right (rope markers among them), seen (rope markers seen at that frame), scores (TakeScores of the tracking
+    from that selection, or None)}. Precision = right / picked, recall = right / seen."""
+    from ..tracker import RopeSelection, TrackParams, track
+    from ..tracker.selection import auto_init_frame
+
+    try:
+        frame_no, _note, points = auto_init_frame(session, TrackParams(**kwargs))
+    except CommandError as exc:
+        return {"refused": str(exc), "frame": None, "picked": 0, "right": 0, "seen": 0, "scores": None}
+    k = session.frame_index(frame_no)
+    o0, o1 = int(session.offsets[k]), int(session.offsets[k + 1])
+    seen = len(set(truth.point_marker[o0:o1][truth.point_kind[o0:o1] == 0].tolist()))
+    right = len(set(truth.point_marker[points][truth.point_kind[points] == 0].tolist()))
+    try:
+        result = track(session, RopeSelection(kind="points", point_indices=points), frame_no, TrackParams(**kwargs))
+    except Exception:  # scored, not debugged: nothing covered
+        result = None
+    scores = score_take(result, truth.rope, truth.rope_seen, truth.point_kind, truth.point_marker, first,
+                        session.metres_per_unit)
+    return {"refused": None, "frame": int(frame_no), "picked": int(len(points)), "right": right, "seen": seen,
+            "scores": dataclasses.asdict(scores)}
+
+
+def run_all(seeds, kwargs: dict, label: str, per_case: int, jobs: int, auto: bool = False) -> list[SeedResult]:
     """run_seed over `seeds`, `jobs` processes at a time; results in seed order."""
     total = len(seeds)
     if jobs <= 1:
         results = []
         for s in seeds:
-            results.append(run_seed(s, kwargs, label, per_case))
+            results.append(run_seed(s, kwargs, label, per_case, auto))
             _progress(len(results), total)
         return results
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # one take per task: takes are independent, and the simulation and the tracker are single-threaded numpy
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(run_seed, s, kwargs, label, per_case): s for s in seeds}
+        futures = {pool.submit(run_seed, s, kwargs, label, per_case, auto): s for s in seeds}
         done = {}
         for fut in as_completed(futures):
             done[futures[fut]] = fut.result()
@@ -185,7 +218,40 @@ def table(results: list[SeedResult], label: str) -> list[str]:
             worst = worst_decile([s["mean_mm"] for s in per_session if s["gaps"]], higher_is_worse=True)
             lines.append(f"| gap {k} x {n} fr, mm (×{len(recs)}): {m} | {report.cell(accuracy.summarise(recs))} | "
                          f"{_mm(worst)} |")
+    if any(r.auto is not None for r in results):
+        lines += auto_rows(results)
     return lines
+
+
+def auto_rows(results: list[SeedResult]) -> list[str]:
+    """--auto-detect's rows of the table: how often auto-detect gave a selection, its precision and recall
+    against the rope markers seen at the frame it chose, and the tracking from it against the true selection."""
+    runs = [r for r in results if r.auto is not None]
+    took = [r for r in runs if r.auto["refused"] is None]
+    picked, right, seen = (sum(r.auto[k] for r in took) for k in ("picked", "right", "seen"))
+    per_prec = [r.auto["right"] / r.auto["picked"] if r.auto["picked"] else 0.0 for r in took]
+    per_rec = [r.auto["right"] / r.auto["seen"] if r.auto["seen"] else 0.0 for r in took]
+    good = sum(p >= 0.99 and q >= 0.95 for p, q in zip(per_prec, per_rec, strict=True))
+    auto_scores = [TakeScores(**r.auto["scores"]) if r.auto["scores"] else None for r in runs]
+    # a refusal tracks nothing: its cover5 counts as 0 (pairs of the take, nothing covered)
+    cover = [s if s is not None else dataclasses.replace(r.scores, covered=0, observed=0, right=0, false=0)
+             for s, r in zip(auto_scores, runs, strict=True)]
+    loss = [r.scores.cover5 - c.cover5 for r, c in zip(runs, cover, strict=True)]
+    within = sum(x <= 0.01 for x in loss)
+    nan = float("nan")
+    return [
+        f"| auto-detect: a selection given (not refused) | {len(took)} of {len(runs)} takes | – |",
+        f"| auto-detect: precision (rope markers / picked) | {_pct(right / picked if picked else nan)} | "
+        f"{_pct(worst_decile(per_prec))} |",
+        f"| auto-detect: recall (of rope markers seen at its frame) | {_pct(right / seen if seen else nan)} | "
+        f"{_pct(worst_decile(per_rec))} |",
+        f"| auto-detect: precision ≥ 99 % and recall ≥ 95 % | {good} of {len(runs)} takes | – |",
+        f"| auto-detect: cover5 tracking from its selection (refused: 0) | {_pct(pooled(cover).cover5)} | "
+        f"{_pct(worst_decile([c.cover5 for c in cover]))} |",
+        f"| auto-detect: cover5 lost against the true selection (points) | "
+        f"{100 * float(sum(loss)) / max(len(loss), 1):.2f} mean, within 1 point on {within} of {len(runs)} | "
+        f"{100 * worst_decile(loss, True):.2f} |",
+    ]
 
 
 def write_csv(results: list[SeedResult], path) -> None:
@@ -203,6 +269,7 @@ def write_csv(results: list[SeedResult], path) -> None:
 def write_json(results: list[SeedResult], lines: list[str], meta: dict, path) -> None:
     per_session = [{"seed": r.seed, "kind": r.kind, "fps": r.fps, "units": r.units, "markers": r.markers,
                     "frames": r.frames, "error": r.error, "seconds": r.seconds, "notes": r.notes, "take": r.facts,
+                    "auto": r.auto,
                     **dataclasses.asdict(r.scores),
                     **{k: getattr(r.scores, k) for k in ("id_acc", "false_rope", "cover5", "cubic_cover5")}}
                    for r in results]
@@ -223,6 +290,9 @@ def add_arguments(parser):
                         help=f"held-back gaps per session for each gap case (default {DEFAULT_GAPS_PER_CASE})")
     parser.add_argument("--json", metavar="OUT", help="also write the table and every session's scores as JSON")
     parser.add_argument("--csv", metavar="OUT", help="also write one line per session as CSV")
+    parser.add_argument("--auto-detect", action="store_true",
+                        help="also auto-detect the rope (--select-auto --init-frame auto) and track from that "
+                             "selection: rows of its precision, recall and cover5 against the true selection")
     parser.add_argument("track_args", nargs="*", metavar="-- TRACK ARGS",
                         help="tracker options as `track` takes them, after `--` (e.g. -- --online --method thesis)")
 
@@ -233,7 +303,8 @@ def run(args) -> int:
         raise CommandError("--gaps-per-case must be 1 or more")
     kwargs, label = tracker_kwargs(list(args.track_args))
     t0 = time.perf_counter()
-    results = run_all(seeds, kwargs, label, args.gaps_per_case, max(1, min(int(args.jobs), len(seeds))))
+    results = run_all(seeds, kwargs, label, args.gaps_per_case, max(1, min(int(args.jobs), len(seeds))),
+                      bool(getattr(args, "auto_detect", False)))
     wall = time.perf_counter() - t0
     lines = table(results, label)
     failed = [r.seed for r in results if r.failed]

@@ -301,57 +301,59 @@ def _remarks(det: Detection, dist: np.ndarray, s: float) -> list[str]:
 
 # --- the rope in the take's motion ----------------------------------------------------------------------
 #
-# One frame cannot tell a rope at rest from a standing person's markers; the take's motion can. For the
-# points of one frame, their fragments over a window of frames around it give each pair's distance
-# through time. Rope neighbours never stretch apart beyond the rope between them (their distance stays at
-# most their rest spacing, and is near it most of the time), the rope bends (the distance to the
-# next-but-one changes), and a body's cluster keeps every pairwise distance while it moves (rigid). A body
-# marker that sits one spacing from a rope marker at one instant is far from it a moment later.
+# One frame cannot tell a rope at rest from a standing person's markers; the take's motion can. The points
+# of one frame are followed along their fragments over the take; every pair seen together then has a
+# distance through time. The one criterion (docs/tracker.md, "Auto-detect"):
+#
+#   the rope is the longest chain of points in which every consecutive pair is a LINK and every interior
+#   triple BENDS.
+#
+# A LINK is a pair seen together long enough (LINK_SEEN_S), both of which moved (MOVED_M) while seen
+# together, neither of which is in a body's rigid cluster, whose distance never exceeds one constant, its
+# rest spacing (the pair's largest distance), and that spacing is within the taping tolerance of the
+# chain's spacing: rope neighbours are held within the rope between them however the rope moves, while
+# two unrelated markers that both move drift apart (their largest distance is no constant near the spacing).
+# A triple BENDS when the distance between its outer markers changes (a rope bends as it moves); a body's
+# rigid cluster keeps all of its distances while it moves (a point in a triangle of such pairs is no rope
+# marker). What never moves shows nothing: a still body and a rope at rest look alike.
 
-#: the rope's markers are taped irregularly by up to ±20 %: consecutive rest spacings within this factor
-#: of the chain's spacing (plus MARKER_NOISE_M)
-TAPING_TOL = 0.3
-#: rope neighbours are never farther apart over the window than at the (still) frame by more than this
-STRETCH_TOL = 0.05
-#: weight of a pair seen together for too short a time to judge its motion
-NO_EVIDENCE_WEIGHT = 0.5
-#: at the frame, a chord is at least this fraction of its pair's rest spacing (the rope bends, never folds)
-MOTION_BEND_MIN = 0.55
-#: a pair's distance is "taut" at this fraction of its largest distance over the window
-TAUT_FRACTION = 0.85
-#: a pair is well observed when both are seen together over this many seconds of the window
-FULL_EVIDENCE_S = 0.5
-#: a triple "bends" when its outer distance changes by more than this (m) + BEND_CHANGE_FRACTION·s
+#: the rope's markers are taped irregularly by up to ±20 % of the spacing each, so a gap between two is
+#: within ±40 %: rest spacings within this factor of the chain's spacing (plus MARKER_NOISE_M)
+TAPING_TOL = 0.45
+#: a link's pair is seen together at least this long (s): shorter says nothing about its motion
+LINK_SEEN_S = 0.25
+#: points that moved less than this (m) while seen together show no motion
+MOVED_M = 0.08
+#: at the frame a link's chord is at least this share of its rest spacing, and no chain marker is closer
+#: than this share of the spacing to an earlier one (the rope may bend and pile up, it never folds flat)
+FOLD_MIN = 0.35
+#: a pair's distance is robustly "never more than" its QUANTILE over the frames seen together (a ghost
+#: or a wrong link across a gap lasts a few samples)
+CEILING_QUANTILE = 0.99
+#: a triple bends when its outer distance changes by more than this (m) + BEND_CHANGE_FRACTION·s
 BEND_CHANGE_M = 0.02
 BEND_CHANGE_FRACTION = 0.05
-#: ... and keeps its shape (rigid) when every distance of it changes by less than this (m) + RIGID·s
-RIGID_CHANGE_M = 0.008
+#: a rigid pair keeps its distance within this (m) + RIGID_CHANGE_FRACTION of it while both move
+RIGID_CHANGE_M = 0.01
 RIGID_CHANGE_FRACTION = 0.03
-#: points that moved less than this (m) over the window show no motion (their shape says nothing)
-MOVED_M = 0.08
-#: the chain shows its motion when at least this share of its triples (and two) move
-MOVED_SHARE = 0.25
-#: score lost per rigid triple in a chain (a body's cluster moves as one; the rope bends)
-RIGID_PENALTY = 1.5
-#: while either moves, rope neighbours' distance changes by at most this share of its largest
-LINK_CHANGE = 0.2
-#: rope neighbours move together: over the frames both are seen, the one that moves less moves at least
-#: this share of what the other does (a still body marker beside a swinging rope does not)
-MOVE_TOGETHER = 0.3
-#: score won per bending triple in a chain (the rope bends as it moves; what does not move shows nothing)
-BEND_BONUS = 0.5
-#: points that showed no motion kept inside a chain's moving run (seen only briefly)
-MAX_STILL_INSIDE = 2
-#: a body's rigid cluster: points this close (m) keeping their distances (RIGID_CHANGE_M) while they move
+#: a body's rigid cluster: three points within this (m) of each other, every pair rigid
 CLUSTER_REACH_M = 0.4
-#: at each spacing, this many of the best-scoring chains are judged
-JUDGED_CHAINS = 4
-#: consecutive chords turn by less than this at the frame (a rope curves, a walk through a body zigzags)
-MOTION_MAX_TURN = np.radians(120.0)
-#: the markers term rises from 0 at 3 markers to 1 at this many when the motion shows a bending chain
-MOTION_FULL_MARKERS = 10
-#: the motion term: a moving chain whose triples bend in at least this share is surely not rigid
-BEND_SHARE_FULL = 0.75
+#: keeping a shape says "rigid" only when the points were seen moving together at least this long (s): a
+#: stretch of rope also keeps its shape for a moment as it swings
+RIGID_SEEN_S = 1.0
+#: ... and only a shape that is no straight line: a triple whose outer distance stays within this share of
+#: the sum of its two others is a taut stretch of rope (a swung rope keeps a straight shape)
+STRAIGHT = 0.97
+#: the motion term is full when this share of a chain's triples seen moving long enough (RIGID_SEEN_S) bend
+#: or stay a taut straight line (0 when none bent and none was seen that long: its shape was not seen)
+ROPE_LIKE_FULL = 0.75
+#: a disjoint chain at least this share as confident as the best one is its rival (uniqueness)
+RIVAL_SHARE = 0.9
+#: a rope has at least this many markers: the confidence's markers term is full from here
+MOTION_FULL_MARKERS = 5
+#: the longest-path search gives up after this many extensions at one spacing (the link graph of a rope
+#: is a path; a body's moving links are few)
+SEARCH_BUDGET = 20000
 
 
 @dataclass
@@ -364,26 +366,33 @@ class MotionDetection(Detection):
     n_bending: int = 0
     n_rigid: int = 0
     n_moving: int = 0
-    #: (len(path)-1,) each consecutive pair's largest distance over the window (its rest spacing, m)
+    #: (len(path)-1,) each consecutive pair's largest distance over the take (its rest spacing, m)
     rest_m: np.ndarray = None
     moved: bool = False
+    #: the longest chain of links sharing no point with this one (its number of markers)
+    rival_markers: int = 0
 
     def why_not(self) -> str:
         """Plain words: what makes this chain not (surely) a rope."""
         out = []
-        if len(self.path) < MOTION_FULL_MARKERS:
-            out.append(f"only {len(self.path)} markers in a row")
-        if self.n_moving and self.n_rigid:
-            out.append(f"{self.n_rigid} of its {self.n_moving} moving bends keep their shape (a rigid body's cluster)")
-        elif self.moved and self.n_bending == 0:
-            out.append("it moves without bending (a rigid body's cluster)")
-        elif not self.moved:
-            out.append("nothing in it moves around this frame (at one instant a rope at rest and a standing person "
+        if not self.moved:
+            out.append("nothing in it moves over the take (at one instant a rope at rest and a standing person "
                        "look alike)")
+        elif len(self.path) < MOTION_FULL_MARKERS:
+            out.append(f"only {len(self.path)} points in a row keep within one spacing of each other while they "
+                       f"move and bend (a rope has at least {MOTION_FULL_MARKERS})")
+        if self.n_rigid:
+            out.append(f"{self.n_rigid} of its {self.n_moving} moving bends keep their shape (a rigid body's cluster)")
+        if self.moved and self.motion_term == 0.0 and not self.n_rigid:
+            out.append("its shape was not seen long enough to tell a rope's bends from a body's kept shape")
+        elif self.moved and self.motion_term < 1.0:
+            out.append(f"few of its moving bends bend or stay taut (motion {self.motion_term:.2f}: a body's markers "
+                       "shift a little against each other, a rope bends)")
         if self.regularity < 0.8:
             out.append(f"its spacings are irregular (regularity {self.regularity:.2f})")
         if self.uniqueness < 0.8:
-            out.append(f"another chain of points scores nearly as well (uniqueness {self.uniqueness:.2f})")
+            out.append(f"another chain of {self.rival_markers} points is as rope-like (uniqueness "
+                       f"{self.uniqueness:.2f})")
         return "; ".join(out) or "its confidence is low"
 
 
@@ -392,204 +401,177 @@ def window_distances(traj_m: np.ndarray):
     return np.sqrt(((traj_m[:, :, None, :] - traj_m[:, None, :, :]) ** 2).sum(axis=3))
 
 
-def detect_moving_chain(traj_m: np.ndarray, w0: int, fps: float) -> MotionDetection | None:
-    """(W, P, 3) the frame's P points followed along their fragments over W frames (metres, NaN where a
-    fragment is not there; row w0 is the frame itself, all seen) -> the best rope chain, or None when no
-    chain of 3 exists. `fps`: frames per second of the window's rows."""
+def pair_motion(traj_m: np.ndarray, w0: int, fps: float) -> dict:
+    """The pair statistics the criterion reads, from (W, P, 3) positions (row w0: the frame, all seen):
+    d0 (P, P) at the frame; ceiling (the pair's rest spacing), change (its distance's spread), n_ov (samples
+    seen together), moved (both moved while seen together), seen_long (LINK_SEEN_S), cluster (P,) bool."""
     traj = np.asarray(traj_m, dtype=np.float64)
-    w, p_n = traj.shape[:2]
-    if p_n < 3:
-        return None
-    p0 = traj[w0]
+    p_n = traj.shape[1]
     dd = window_distances(traj)
     seen = np.isfinite(dd)
     n_ov = seen.sum(axis=0)
     with np.errstate(invalid="ignore", all="ignore"):
-        dmax = np.where(n_ov > 0, np.nanmax(np.where(seen, dd, -np.inf), axis=0), np.nan)
-        dmin = np.where(n_ov > 0, np.nanmin(np.where(seen, dd, np.inf), axis=0), np.nan)
-        taut = (np.where(seen, dd >= TAUT_FRACTION * dmax[None], False).sum(axis=0) / np.maximum(n_ov, 1))
-    d0 = dd[w0]
-    change = dmax - dmin
-    disp = np.sqrt(np.nanmax(((traj - p0[None]) ** 2).sum(axis=2), axis=0))  # (P,) farthest from the frame
-    moving = disp >= MOVED_M
-    # each point's farthest from the frame over the frames where the other is seen too
-    step = np.sqrt(((traj - p0[None]) ** 2).sum(axis=2))  # (W, P)
-    pair_disp = np.nanmax(np.where(seen, step[:, :, None], -np.inf), axis=0)
-    pair_disp = np.where(n_ov > 0, pair_disp, 0.0)
-    together = np.minimum(pair_disp, pair_disp.T) >= MOVE_TOGETHER * np.maximum(pair_disp, pair_disp.T)
-    together |= np.maximum(pair_disp, pair_disp.T) < MOVED_M
-    evidence = np.minimum(1.0, n_ov / max(1.0, FULL_EVIDENCE_S * fps))
-    np.fill_diagonal(dmax, np.inf)
-    # a body's cluster: a point that keeps its distances to two others close by while they move (a hand's
-    # markers); the rope's own neighbours keep theirs too, but its next-but-one does not
-    near = (dmax <= CLUSTER_REACH_M) & (change < RIGID_CHANGE_M) & (n_ov >= 3)
-    np.fill_diagonal(near, False)
-    near &= moving[:, None] | moving[None, :]
-    nf = near.astype(np.float64)
-    cluster = ((nf @ nf) * nf).sum(axis=1) > 0  # in a triangle of mutually rigid pairs
-    stats = dict(d0=d0, dmax=dmax, change=change, taut=taut, n_ov=n_ov, moving=moving, cluster=cluster)
-    judged = []
-    # the chains that score best at each spacing are judged; the most confident of those the motion shows
-    # wins (a long chain of a body at rest may outscore the rope, it does not show the rope's motion), and
-    # its uniqueness is against the most confident other chain sharing no point with it
-    for sp in candidate_spacings(np.where(np.isfinite(dmax), dmax, np.inf)):
-        found = _moving_chains(p0, d0, dmax, change, taut, evidence, moving, sp, together)
-        judged += [_judge(path, stats) for _score, path in found[:JUDGED_CHAINS] if len(path) >= 3]
-    if not judged:
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ceiling = np.nanquantile(dd, CEILING_QUANTILE, axis=0)
+            floor = np.nanquantile(dd, 1.0 - CEILING_QUANTILE, axis=0)
+    change = ceiling - floor
+    step = np.sqrt(((traj - traj[w0][None]) ** 2).sum(axis=2))  # (W, P) each point's distance from the frame
+    # each point's farthest from where it was at the frame, over the samples where the other is seen too
+    pair_disp = np.where(n_ov > 0, np.nanmax(np.where(seen, step[:, :, None], -np.inf), axis=0), 0.0)
+    moved = np.minimum(pair_disp, pair_disp.T) >= MOVED_M
+    seen_long = n_ov >= max(3.0, LINK_SEEN_S * fps)
+    seen_rigid = n_ov >= max(3.0, RIGID_SEEN_S * fps)
+    rigid = (moved & seen_rigid & (ceiling <= CLUSTER_REACH_M)
+             & (change < RIGID_CHANGE_M + RIGID_CHANGE_FRACTION * ceiling))
+    np.fill_diagonal(rigid, False)
+    cluster = np.zeros(p_n, dtype=bool)  # in a triangle of mutually rigid pairs that is no straight line
+    for i, j in np.argwhere(np.triu(rigid, 1)).tolist():
+        for k in np.flatnonzero(rigid[i] & rigid[j]).tolist():
+            sides = sorted((ceiling[i, j], ceiling[j, k], ceiling[i, k]))
+            if sides[2] < STRAIGHT * (sides[0] + sides[1]):
+                cluster[[i, j, k]] = True
+    return dict(d0=dd[w0], ceiling=ceiling, change=change, n_ov=n_ov, moved=moved, seen_long=seen_long,
+                seen_rigid=seen_rigid, cluster=cluster, p_n=p_n)
+
+
+def _bends(st, a, b, c, s):
+    """A triple's motion: BENDS (its outer distance changes), STRAIGHT (kept a straight line while it moved:
+    a taut stretch of rope), RIGID (kept another shape), 0 (neither surely), None (not seen moving together)."""
+    if not (st["seen_long"][a, c] and st["moved"][a, c]):
         return None
-    judged.sort(key=lambda d: (d.moved, d.confidence, len(d.path)), reverse=True)
-    det = judged[0]
-    members = set(det.path)
-    rival = next((d.confidence for d in judged[1:] if d.moved == det.moved and not members & set(d.path)), 0.0)
-    det.uniqueness = max(0.0, 1.0 - rival / det.confidence) if det.confidence > 0 else 0.0
-    det.confidence *= det.uniqueness
-    path, med = det.path, det.spacing_m
-    in_path = np.zeros(p_n, dtype=bool)
+    ch, cl = st["change"], st["ceiling"]
+    if ch[a, c] > BEND_CHANGE_M + BEND_CHANGE_FRACTION * s:
+        return BENDS
+    if not st["seen_rigid"][a, c]:
+        return 0
+    if cl[a, c] >= STRAIGHT * (cl[a, b] + cl[b, c]):
+        return STRAIGHT_LINE
+    lim = RIGID_CHANGE_M + RIGID_CHANGE_FRACTION * s
+    return RIGID if (ch[a, b] < lim and ch[b, c] < lim and ch[a, c] < lim) else KEPT
+
+
+#: _bends' verdicts (KEPT: kept a shape that is no straight line, not as strictly as RIGID)
+BENDS, STRAIGHT_LINE, RIGID, KEPT = 1, 2, -1, -2
+
+
+def _longest_chain(st, link, s) -> list:
+    """The longest chain over the link graph at spacing s in which every interior triple bends (or was not
+    seen moving) and no marker comes closer than FOLD_MIN·s at the frame to an earlier one; ties go to the
+    chain whose spacings are nearest s. Depth-first over simple paths; a step b -> c is not tried again
+    from a path no longer than one that already took it (a rope's link graph is a path, so this prunes
+    little of it), and the search stops after SEARCH_BUDGET steps."""
+    d0, ceiling = st["d0"], st["ceiling"]
+    nbrs = [sorted(np.flatnonzero(link[i]).tolist(), key=lambda j, i=i: abs(ceiling[i, j] - s))
+            for i in range(len(link))]
+    best = ([], np.inf)
+    budget = [SEARCH_BUDGET]
+    reached = {}  # (b, c) -> the longest path length that stepped b -> c
+
+    def cost(path):
+        return float(np.abs(ceiling[path[:-1], path[1:]] - s).sum())
+
+    def extend(path, on):
+        nonlocal best
+        grown = False
+        b = path[-1]
+        for c in nbrs[b]:
+            if on[c] or budget[0] <= 0 or reached.get((b, c), 0) >= len(path):
+                continue
+            if len(path) >= 2 and (_bends(st, path[-2], b, c, s) == RIGID or d0[c, path[:-1]].min() < FOLD_MIN * s):
+                continue
+            reached[(b, c)] = len(path)
+            budget[0] -= 1
+            on[c] = True
+            path.append(c)
+            extend(path, on)
+            path.pop()
+            on[c] = False
+            grown = True
+        if not grown and len(path) >= 2:
+            key = (len(path), -cost(path))
+            if key > (len(best[0]), -best[1]):
+                best = (list(path), cost(path))
+
+    on = np.zeros(len(link), bool)
+    # from the graph's end points (one link) first: a rope's link graph is a path
+    for i in sorted(range(len(link)), key=lambda i: (len(nbrs[i]) != 1, len(nbrs[i]))):
+        if nbrs[i] and budget[0] > 0:
+            on[i] = True
+            extend([i], on)
+            on[i] = False
+    return best[0]
+
+
+def detect_moving_chain(traj_m: np.ndarray, w0: int, fps: float) -> MotionDetection | None:
+    """(W, P, 3) the frame's P points followed along their fragments over W frames (metres, NaN where a
+    fragment is not there; row w0 is the frame itself, all seen) -> the longest chain of links whose
+    interior triples bend (the criterion above), or None when no two points are linked.
+    `fps`: frames per second of the window's rows."""
+    traj = np.asarray(traj_m, dtype=np.float64)
+    if traj.shape[1] < 3:
+        return None
+    st = pair_motion(traj, w0, fps)
+    d0, ceiling, cluster = st["d0"], st["ceiling"], st["cluster"]
+    base = (st["seen_long"] & st["moved"] & ~cluster[:, None] & ~cluster[None, :]
+            & (d0 >= FOLD_MIN * ceiling) & np.isfinite(ceiling))
+    np.fill_diagonal(base, False)
+    if not base.any():
+        return None
+    # rope neighbours are each other's nearest along it: a pair with a common linked point nearer to both
+    # than they are to each other skips it (two markers apart along the rope are linked too: within the
+    # arc between them); no link
+    via = np.where(base, ceiling, np.inf)
+    nearer = np.maximum(via[:, None, :], via[None, :, :]).min(axis=2)  # (P, P): min over m of the larger
+    base &= ~(nearer < ceiling)
+    chains = []
+    for sp in candidate_spacings(np.where(base, ceiling, np.inf)):
+        lo, hi = sp * (1 - TAPING_TOL) - MARKER_NOISE_M, sp * (1 + TAPING_TOL) + MARKER_NOISE_M
+        link = base & (ceiling >= lo) & (ceiling <= hi)
+        path = _longest_chain(st, link, sp)
+        if len(path) >= 2:
+            chains.append((path, sp))
+    if not chains:
+        return None
+    # the most rope-like chain wins (then the longest); another as rope-like sharing no point makes it unsure
+    judged = sorted((_judge(path, 0, st) for path, _sp in chains), key=lambda d: (d.confidence, len(d.path)),
+                    reverse=True)
+    best = judged[0]
+    members = set(best.path)
+    rival = max((len(d.path) for d in judged[1:] if not members & set(d.path) and d.confidence >= best.confidence
+                 * RIVAL_SHARE), default=0)
+    return _judge(best.path, rival, st) if rival else best
+
+
+def _judge(path, rival, st) -> MotionDetection:
+    """The chain's confidence: markers (full at MOTION_FULL_MARKERS) × regularity × motion (the share of its
+    triples seen moving that bend or stay a taut straight line, full at ROPE_LIKE_FULL) × uniqueness."""
+    rest = st["ceiling"][path[:-1], path[1:]]
+    med = float(np.median(rest))
+    regularity = float(np.mean(np.abs(rest - med) <= TAPING_TOL * med + MARKER_NOISE_M))
+    verdicts = [_bends(st, a, b, c, med) for a, b, c in zip(path[:-2], path[1:-1], path[2:], strict=True)]
+    seen = [v for v in verdicts if v is not None]
+    n_bend, n_rigid = sum(v == BENDS for v in seen), sum(v == RIGID for v in seen)
+    # triples seen long enough to say: bent or taut (a rope) against kept another shape (a body)
+    rope_like = sum(v in (BENDS, STRAIGHT_LINE) for v in seen)
+    judged = rope_like + sum(v in (RIGID, KEPT) for v in seen)
+    moved = len(seen) > 0  # (every link moved; a chain of two has no triple)
+    motion_term = min(1.0, rope_like / judged / ROPE_LIKE_FULL) if judged else 0.0
+    markers_term = min(1.0, max(0.0, (len(path) - 2) / (MOTION_FULL_MARKERS - 2)))
+    # a rival chain that is no rope by itself (fewer markers than a rope has) does not make this one unsure
+    uniqueness = 1.0 - rival / len(path) if rival >= MOTION_FULL_MARKERS else 1.0
+    det = MotionDetection(path=list(path), spacing_m=med,
+                          confidence=markers_term * regularity * motion_term * uniqueness,
+                          markers_term=markers_term, regularity=regularity, uniqueness=uniqueness,
+                          chords_m=st["d0"][path[:-1], path[1:]], motion_term=motion_term, n_bending=int(n_bend),
+                          n_rigid=int(n_rigid), n_moving=len(seen), rest_m=rest, moved=moved, rival_markers=rival)
+    in_path = np.zeros(st["p_n"], dtype=bool)
     in_path[path] = True
     for name, end in (("first", path[0]), ("last", path[-1])):
-        near = np.flatnonzero(~in_path & (d0[end] <= med * (1 + TAPING_TOL)))
+        near = np.flatnonzero(~in_path & (st["d0"][end] <= med * (1 + TAPING_TOL)))
         if len(near):
-            det.remarks.append(f"the {name} end is uncertain: a point {float(d0[end, near].min()) * 1000:.0f} mm "
-                               "from it was left out (a hand marker, or the rope's last marker beside one: check it)")
+            mm = float(st["d0"][end, near].min()) * 1000
+            det.remarks.append(f"the {name} end is uncertain: a point {mm:.0f} mm from it was left out (a hand "
+                               "marker, or the rope's last marker beside one: check it)")
     return det
-
-
-def _judge(path, st) -> MotionDetection:
-    """One chain's confidence, before its uniqueness, from the window's pair statistics (detect_moving_chain)."""
-    moving, change, n_ov, dmax, taut = st["moving"], st["change"], st["n_ov"], st["dmax"], st["taut"]
-    path = list(path)
-    # the rope moves as a whole: when some of the chain moves, what showed no motion beyond it (a body at
-    # rest beyond the hand that holds the rope) is not shown to be rope: the chain is cut to its moving run
-    # (a marker or two that showed no motion inside it, seen only briefly, is kept)
-    mv = moving[path]
-    if np.count_nonzero(mv) >= 3:
-        runs, cur = [], None
-        for i in np.flatnonzero(mv).tolist():
-            if cur is not None and i - cur[1] <= MAX_STILL_INSIDE + 1:
-                cur[1] = i
-                cur[2] += 1
-            else:
-                cur = [i, i, 1]
-                runs.append(cur)
-        a, b, _n = max(runs, key=lambda r: r[2])
-        if b - a >= 2:  # (scattered moving points form no run: the chain stays whole, and shows little motion)
-            path = path[a:b + 1]
-    # an end in a body's rigid cluster is the hand holding the rope (or a body chain): it is cut off
-    cluster = st["cluster"]
-    while len(path) > 3 and cluster[path[-1]]:
-        path = path[:-1]
-    while len(path) > 3 and cluster[path[0]]:
-        path = path[1:]
-    rest = dmax[path[:-1], path[1:]]
-    med = float(np.median(rest))
-    regular = np.abs(rest - med) <= TAPING_TOL * med + MARKER_NOISE_M
-    regularity = float(np.mean(regular * taut[path[:-1], path[1:]] ** 0.5))
-    n_bend = n_rigid = n_mov = 0
-    for a, b, c in zip(path[:-2], path[1:-1], path[2:], strict=True):
-        if not (moving[a] or moving[b] or moving[c]) or n_ov[a, c] < 3:
-            continue
-        n_mov += 1
-        n_bend += change[a, c] > BEND_CHANGE_M + BEND_CHANGE_FRACTION * med
-        n_rigid += _rigid(change, a, b, c, med)
-    moved = n_mov >= max(2, MOVED_SHARE * (len(path) - 2))
-    if moved and n_mov:
-        motion_term = min(1.0, (n_bend / n_mov) / BEND_SHARE_FULL) * (1.0 - n_rigid / n_mov)
-        # only the markers whose motion was seen count (n_mov triples span n_mov + 2 markers)
-        markers_term = min(1.0, (n_mov - 1) / (MOTION_FULL_MARKERS - 3))
-    else:  # no motion seen: one frame's shape only, judged as strictly as the still detector judges it
-        motion_term = 1.0
-        markers_term = min(1.0, (len(path) - 3) / (FULL_MARKERS - 3))
-    return MotionDetection(path=path, spacing_m=med, confidence=markers_term * regularity * motion_term,
-                           markers_term=markers_term, regularity=regularity, uniqueness=1.0,
-                           chords_m=st["d0"][path[:-1], path[1:]],
-                           motion_term=motion_term, n_bending=int(n_bend), n_rigid=int(n_rigid), n_moving=int(n_mov),
-                           rest_m=rest, moved=moved)
-
-
-def _rigid(change, a, b, c, s) -> bool:
-    lim = RIGID_CHANGE_M + RIGID_CHANGE_FRACTION * s
-    return bool(change[a, b] < lim and change[b, c] < lim and change[a, c] < lim)
-
-
-def _moving_chains(p0, d0, dmax, change, taut, evidence, moving, s, together) -> list[tuple[float, list]]:
-    """Greedy chains at spacing s over the window's pair statistics -> [(score, path)], best first."""
-    lo_r, hi_r = s * (1 - TAPING_TOL) - MARKER_NOISE_M, s * (1 + TAPING_TOL) + MARKER_NOISE_M
-    # rope neighbours never stretch apart: over the window, never farther than the rope between them
-    # (at a still frame the rope hangs, its chords are its spacings: never farther than at the frame)
-    ok = (dmax >= lo_r) & (dmax <= hi_r) & (d0 >= MOTION_BEND_MIN * dmax)
-    ok &= dmax <= d0 * (1 + STRETCH_TOL) + MARKER_NOISE_M
-    # ... and move with each other: while either moves, their distance stays near the rope between them
-    # (a body marker beside the rope at one instant is elsewhere the next; across a joint it swings)
-    either = moving[:, None] | moving[None, :]
-    ok &= ~either | (change <= LINK_CHANGE * dmax + MARKER_NOISE_M)
-    ok &= together
-    # a pair seen together only briefly says little either way: its weight tends to NO_EVIDENCE_WEIGHT
-    weight = np.where(ok, evidence * taut + (1 - evidence) * NO_EVIDENCE_WEIGHT, np.nan)
-    crowd = (d0 < MOTION_BEND_MIN * s).sum(axis=1) - 1
-    node = -0.5 * crowd
-    p_n = len(p0)
-
-    def gain_of(path, c):
-        b = path[-1]
-        g = weight[b, c] + node[c]
-        if len(path) >= 2:
-            a = path[-2]
-            if moving[a] or moving[b] or moving[c]:
-                if _rigid(change, a, b, c, s):
-                    g -= RIGID_PENALTY
-                elif change[a, c] > BEND_CHANGE_M + BEND_CHANGE_FRACTION * s:
-                    g += BEND_BONUS
-        return g
-
-    def step(path, in_path):
-        b = path[-1]
-        cand = np.flatnonzero(~np.isnan(weight[b]) & ~in_path)
-        if len(cand) == 0:
-            return None, 0.0
-        keep = d0[np.ix_(cand, path[:-1])].min(axis=1) >= MOTION_BEND_MIN * s if len(path) > 1 else \
-            np.ones(len(cand), bool)
-        if len(path) >= 2:
-            u = p0[b] - p0[path[-2]]
-            v = p0[cand] - p0[b]
-            cosang = (v @ u) / (np.linalg.norm(v, axis=1) * np.linalg.norm(u) + 1e-12)
-            turn = np.arccos(np.clip(cosang, -1, 1))
-            keep &= turn < MOTION_MAX_TURN
-        else:
-            turn = np.zeros(len(cand))
-        cand, turn = cand[keep], turn[keep]
-        if len(cand) == 0:
-            return None, 0.0
-        gains = np.array([gain_of(path, int(c)) for c in cand]) - 0.2 * turn
-        i = int(np.argmax(gains))
-        return int(cand[i]), float(gains[i] + 0.2 * turn[i])
-
-    seeds = np.argwhere(np.triu(weight >= 0.5, 1) & (crowd[:, None] == 0) & (crowd[None, :] == 0))
-    order = np.argsort(-weight[seeds[:, 0], seeds[:, 1]], kind="stable") if len(seeds) else []
-    out, seen, used = [], set(), set()
-    for si in order:
-        i, j = (int(x) for x in seeds[si])
-        if (i, j) in used:
-            continue
-        path = [i, j]
-        in_path = np.zeros(p_n, bool)
-        in_path[path] = True
-        gains = [node[i], weight[i, j] + node[j]]
-        for _ in range(2):
-            while True:
-                c, g = step(path, in_path)
-                if c is None or g <= 0:
-                    break
-                path.append(c)
-                in_path[c] = True
-                gains.append(g)
-            path.reverse()
-            gains = gains[::-1]
-        score = float(sum(gains))
-        for a, b in zip(path[:-1], path[1:], strict=True):
-            used.add((min(a, b), max(a, b)))
-        key = tuple(sorted(path))
-        if key not in seen:
-            seen.add(key)
-            out.append((score, path))
-    out.sort(key=lambda c: -c[0])
-    return out

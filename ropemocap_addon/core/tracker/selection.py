@@ -23,13 +23,14 @@ AUTO_STILL_M = 0.05
 AUTO_MIN_CONFIDENCE = MIN_CONFIDENCE
 #: Auto detection in the take's motion: each point followed along its fragment this long (s) before and
 #: after the frame (a rope at rest and a standing person look alike at one instant)
-MOTION_WINDOW_S = 2.0
+MOTION_WINDOW_S = 1000.0
 #: ... sampled at most this many frames in all
-MOTION_SAMPLES = 96
+MOTION_SAMPLES = 200
 #: ... a chain the motion shows is taken from this confidence (below it, the still detector judges the frame)
 AUTO_MOTION_MIN_CONFIDENCE = 0.9
-#: --init-frame auto: frames tried, spread over the take
-AUTO_FRAME_TRIES = 24
+#: --init-frame auto: frames tried, spread over the take (each sees the whole take's motion; the frames
+#: differ in which markers are seen there)
+AUTO_FRAME_TRIES = 8
 
 
 def init_frame_index(session, init_frame: int) -> int:
@@ -211,7 +212,18 @@ def detect_rope(session, k0: int, res, tracklets=None) -> tuple[np.ndarray, str]
                          f"{_WHAT_TO_DO}")
     det = motion_detection(session, k0, tracklets)
     if det is not None and det.moved and det.confidence >= AUTO_MOTION_MIN_CONFIDENCE:
-        return np.sort(all_idx[det.path]), _motion_note(det, frame_no)
+        found = np.sort(all_idx[det.path])
+        # where the rope also hangs still, the frame's shape may carry it on past a marker the motion could
+        # not judge (an end held taut with the hand keeps its shape): the still chain is taken when it holds
+        # all of the moving one
+        try:
+            still, still_note, _still_det = _still_chain(session, k0, res, all_idx, None)
+        except TrackError:
+            still = None
+        if still is not None and len(still) > len(found) and np.isin(found, still).all():
+            return still, (_motion_note(det, frame_no) + f"; carried on to {len(still)} markers by the frame's "
+                           f"shape ({still_note})")
+        return found, _motion_note(det, frame_no)
     # not shown by the motion: the frame's shape alone, as strictly as before (the refusal says both)
     return _detect_still(session, k0, res, all_idx, det)
 
@@ -238,6 +250,12 @@ def _motion_note(det, frame_no: int) -> str:
 
 
 def _detect_still(session, k0, res, all_idx, motion_det):
+    idx, note, _det = _still_chain(session, k0, res, all_idx, motion_det)
+    return idx, note
+
+
+def _still_chain(session, k0, res, all_idx, motion_det):
+    """The still detector at frame index k0 -> (point indices, note, its Detection); TrackError when unsure."""
     frame_no = int(session.frame_numbers[k0])
     saw = ""
     if motion_det is not None:
@@ -264,7 +282,7 @@ def _detect_still(session, k0, res, all_idx, motion_det):
         raise TrackError(f"automatic detection is unsure at frame {frame_no}: the best chain "
                          f"({_names(session, all_idx[cand[det.path]])}) is not surely a rope ({note}){saw}: "
                          f"{_WHAT_TO_DO}")
-    return np.sort(all_idx[cand[det.path]]), note
+    return np.sort(all_idx[cand[det.path]]), note, det
 
 
 def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
@@ -294,6 +312,9 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
             continue
         found.append((k, det, o0))
     if not found:
+        still = _still_init_frame(session, res, tries)
+        if still is not None:
+            return still
         if best_refusal is None:
             raise TrackError(f"automatic detection found no chain of points in {len(tries)} frames tried across the "
                              f"take: {_WHAT_TO_DO}")
@@ -325,6 +346,47 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
             f"(the rope was found in the take's motion at {len(found)} of {len(tries)} frames tried, all of it at "
             f"{complete}; these markers at frame {int(session.frame_numbers[k])}, confidence {det.confidence:.2f})")
     return frame_no, note, np.sort(points)
+
+
+def _still_init_frame(session, res, tries):
+    """No rope in the take's motion: the frames tried judged on their shape alone (the still detector, at
+    frames where nothing moves) -> (frame number, note, point indices) of the most confident, or None."""
+    best = None
+    for k in tries.tolist():
+        o0, o1 = int(session.offsets[k]), int(session.offsets[k + 1])
+        if o1 - o0 < MIN_MARKERS:
+            continue
+        try:
+            idx, note, det = _still_chain(session, k, res, np.arange(o0, o1, dtype=np.int64), None)
+        except TrackError:
+            continue
+        if best is None or det.confidence > best[0]:
+            best = (det.confidence, k, idx, note)
+    if best is None:
+        return None
+    _conf, k, idx, note = best
+    frame_no = int(session.frame_numbers[k])
+    return frame_no, (f"init frame auto: frame {frame_no}, where the still rope was found with the most confidence "
+                      f"of {len(tries)} frames tried (nothing rope-like moves in the take): {note}"), np.sort(idx)
+
+
+def rope_still_at(session, point_indices, k0: int, res) -> tuple[bool, str]:
+    """Is the rope at `point_indices` (points of frame index k0) still there, as the init phase needs it?
+    -> (every marker followed through the init window, all within AUTO_STILL_M of their average; why not)."""
+    idx, pos = follow_average(session, np.asarray(point_indices, dtype=np.int64), k0, res.init_window,
+                              res.units(res.gamma_m))
+    lost = int(((idx < 0).sum(axis=0) > res.max_temp_markers).sum())
+    spread = np.sqrt(((pos - pos.mean(axis=0)[None]) ** 2).sum(axis=2)).max(axis=0) * session.metres_per_unit
+    moving = int((spread > AUTO_STILL_M).sum())
+    if lost or moving:
+        why = []
+        if moving:
+            why.append(f"{moving} of its {len(spread)} markers move more than {AUTO_STILL_M * 100:.0f} cm over the "
+                       f"{res.init_window}-frame init window (up to {spread.max() * 100:.0f} cm)")
+        if lost:
+            why.append(f"{lost} are not seen through it")
+        return False, " and ".join(why)
+    return True, ""
 
 
 def _fragments_speed(session, tracklets, frags, k0: int, window: int) -> float:
