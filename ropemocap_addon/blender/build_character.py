@@ -19,6 +19,8 @@ from . import empties, made, tags, timeline
 from .import_session import to_blender
 
 ROLES = ("character", "character_marker")
+#: the properties name_markers.py leaves on an empty it named after a bone
+NAMED_AFTER_BONE, BONE_RESIDUAL = "ropemocap_bone", "ropemocap_residual_m"
 
 
 def character_name(take_name: str, c: int) -> str:
@@ -54,6 +56,11 @@ def build(context, take, session: Session, result: TrackResult, options: dict, *
         else:
             empties.animate(ob, frame_of_point[idx], located[idx], frames, role="character_marker",
                             take_collection=take, bake=bake)
+            if NAMED_AFTER_BONE in ob:  # named after a bone by the last recombine: that fit was for other points
+                ob.name = character_name(take.name, c)
+                for prop in (NAMED_AFTER_BONE, BONE_RESIDUAL):
+                    if prop in ob:
+                        del ob[prop]
         ob["ropemocap_trajectory"] = c
         entries[f"trajectory {c}"] = ob
     made.remove(list(old.values()))

@@ -181,3 +181,16 @@ def test_a_file_without_the_registry_is_updated_in_place(tracked):
     assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
     assert sorted(ob.name for ob in bpy.data.objects) == sorted([*names, "My Child"])
     assert child.parent == trace(0)
+
+
+def test_character_names_the_user_gave_stay_and_bone_names_go(tracked):
+    scene, take = tracked
+    chars = sorted((ob for ob in bpy.data.objects if tags.role_of(ob) == "character_marker"),
+                   key=lambda ob: ob["ropemocap_trajectory"])
+    chars[0].name = "My Marker"  # the user's name
+    chars[1].name = "LeftHand"  # what name_markers gives after a skeleton fit, with the bone it fitted
+    chars[1]["ropemocap_bone"], chars[1]["ropemocap_residual_m"] = "LeftHand", 0.004
+    assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
+    assert "My Marker" in bpy.data.objects
+    ob = bpy.data.objects[f"{TAKE} Character {int(chars[1]['ropemocap_trajectory']) + 1:03d}"]
+    assert "LeftHand" not in bpy.data.objects and "ropemocap_bone" not in ob and "ropemocap_residual_m" not in ob
