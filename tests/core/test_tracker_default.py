@@ -434,38 +434,24 @@ def _anchor_geom(free, riding, riding_pos, pred=None):
 
 
 def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
-    """A whip's end: traces 0-5 free a while, 6 on rides at x = 0.6 m. One point comes back 0.1 m from
-    trace 6, where marker 5 is; trace 5's gates refuse it (its prediction is too far off), trace 4's pass
-    it and its prediction is off too (70 mm, more than half a spacing), nearer the point than trace 5's.
-    The point is marker 5 by the rope's order from trace 6: trace 4 may not take it."""
-    free, riding = np.arange(6), np.arange(6, 10)
-    riding_pos = np.stack([np.arange(6, 10) * SPACING, np.zeros(4), np.zeros(4)], axis=1)
-    geom = _anchor_geom(free, riding, riding_pos)
-    pas = _bare_pass([[0.5, 0.0, 0.0]])
-    pred = np.zeros((6, 3))
-    pred[:, 0] = np.arange(6) * SPACING
-    pred[4] = [0.5, 0.07, 0.0]  # 70 mm from the point
-    pred[5] = [0.5, -0.09, 0.0]  # 90 mm: gated out
-    cost = np.full((6, 1), np.inf)
-    cost[4, 0] = 0.5
-    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
-    np.testing.assert_array_equal(got, np.full(6, -1))
-    # a prediction within half a spacing is trusted (a rope hanging folded has its markers near the anchor)
-    pred[4] = [0.5, 0.03, 0.0]
-    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
-    np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, -1])
-    # ... and so is a point out of the next marker's reach from the anchor
-    pas = _bare_pass([[0.38, 0.0, 0.0]])
-    pred[4] = [0.38, 0.07, 0.0]
-    got = _assign(pas, free, riding, np.array([0]), cost, pred, geom)
-    np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, -1])
-    # ... and a claim when the trace next to the anchor gets a point of its own
-    pas = _bare_pass([[0.5, 0.0, 0.0], [0.51, -0.09, 0.0]])
-    pred[4] = [0.5, 0.07, 0.0]
-    cost = np.full((6, 2), np.inf)
-    cost[4, 0], cost[5, 1] = 0.5, 0.1
-    got = _assign(pas, free, riding, np.arange(2), cost, pred, geom)
-    np.testing.assert_array_equal(got, [-1, -1, -1, -1, 0, 1])
+    """Online, a whip-like end: a rope swinging at up to 7 m/s loses its end markers 6-9 at frame 61;
+    marker 7 is seen once, at 101; 6 is back at 105, 7 at 107, 9 at 109, 8 at 112. By then the end's
+    predictions are off by more than a spacing and the search radii are large: at 105 the radius gates
+    let trace 7 take marker 6's point, one spacing from the riding trace 5 (the anchor), and the end's
+    identities would shift by one (7 <- 6, 8 <- 7, 9 <- 8). A point within one spacing's reach of the
+    anchor is the next marker's while that marker's trace (6) gets nothing: every trace takes its own
+    marker, and each is on it from frame 112."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=7.0)
+    dense = true.copy()
+    for j, back in ((6, 105), (7, 107), (8, 112), (9, 109)):
+        dense[61:back, j] = np.nan
+    dense[101, 7] = true[101, 7]
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
+    check_labels(s, dense, r)
+    assert np.all(r.rope_status[112:, 6:] == OBSERVED)
 
 
 def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
