@@ -115,3 +115,73 @@ def test_init_frame_auto_needs_select_auto():
     assert track_cmd.selection_from_args(args)[1] == "auto"
     with pytest.raises(SystemExit):
         parser.parse_args(["--init-frame", "soon", "--select-auto"])
+
+
+def pendulum_rope_and_patch(seconds=4.0, n_rope=8, seed=0):
+    """(Session, rope names): a rope of n_rope markers (0.15 m ± 15 %) hanging straight down from a hand for
+    IDLE_S, then swung as a stiff pendulum (it stays a straight line: taut, as a swung rope is), and a patch of 10
+    body markers 4 cm apart on a curved surface, travelling and turning while each shifts by a few mm against the
+    others (skin over a shoulder). Y up, metres."""
+    rng = np.random.default_rng(seed)
+    spacing = 0.15 * (1 + rng.uniform(-0.15, 0.15, n_rope - 1))
+    n = int(seconds * FPS)
+    t = np.arange(n) / FPS
+    ramp = np.clip((t - IDLE_S) / 0.5, 0, 1)
+    theta = ramp * 0.9 * np.sin(2 * np.pi * 0.7 * (t - IDLE_S))
+    hand = np.stack([0.15 * theta, np.full(n, 2.0), np.zeros(n)], 1)  # the hand moves with the swing
+    along = np.concatenate(([0.0], np.cumsum(spacing)))
+    down = np.stack([np.sin(theta), -np.cos(theta), 0 * theta], 1)
+    rope = hand[:, None] + along[None, :, None] * down[:, None, :]
+    u, v = np.meshgrid(np.arange(5) * 0.04, np.arange(2) * 0.04)
+    patch = np.stack([u.ravel(), v.ravel(), 2.0 * (u.ravel() - 0.08) ** 2], 1)
+    ang = 0.8 * t
+    c, s = np.cos(ang), np.sin(ang)
+    turned = np.stack([c[:, None] * patch[None, :, 0] + s[:, None] * patch[None, :, 2],
+                       np.broadcast_to(patch[None, :, 1], (n, 10)),
+                       -s[:, None] * patch[None, :, 0] + c[:, None] * patch[None, :, 2]], 2)
+    phase = rng.uniform(0, 2 * np.pi, (10, 3))
+    shift = 0.005 * np.sin(2 * np.pi * 1.3 * t[:, None, None] + phase[None])
+    body = turned + shift + np.stack([1.5 + 0.25 * t, 1.4 + 0 * t, 0.5 + 0 * t], 1)[:, None, :]
+    frames = [np.vstack([rope[k], body[k]]) for k in range(n)]
+    names = [f"rope{i}" for i in range(n_rope)] + [f"skin{i}" for i in range(10)]
+    return Session.from_frames(frames, fps=FPS, names=[names] * n, units="m", up_axis="Y"), names[:n_rope]
+
+
+def test_a_rope_swung_taut_and_straight_is_found_whole():
+    # every triple of it keeps its (straight) shape while it moves, as a rigid body's would: a straight line is
+    # a taut rope, not a body's cluster
+    session, rope = pendulum_rope_and_patch()
+    k = int(2.5 * FPS)
+    res = resolve(TrackParams(), session.fps, session.metres_per_unit, session.n_frames - k)
+    idx, note = detect_rope(session, k, res)
+    assert picked_names(session, idx) == sorted(rope)
+    frame, _note, points = auto_init_frame(session)
+    assert session.frame_index(frame) < IDLE_S * FPS and picked_names(session, points) == sorted(rope)
+
+
+def test_a_patch_of_skin_markers_is_no_rope():
+    # evenly spaced, moving, each within one spacing of its neighbours: only their kept shape tells them apart
+    session, rope = pendulum_rope_and_patch()
+    keep = np.array([session.fragment_names[f] not in rope for f in session.fragment_ids])
+    frames = [session.frame_points(k)[keep[session.offsets[k]:session.offsets[k + 1]]] for k in range(session.n_frames)]
+    n = session.n_frames
+    skin = Session.from_frames(frames, fps=FPS, names=[[f"skin{i}" for i in range(10)]] * n, units="m",
+                               up_axis="Y")
+    k = int(2.5 * FPS)
+    res = resolve(TrackParams(), skin.fps, skin.metres_per_unit, skin.n_frames - k)
+    with pytest.raises(TrackError, match=r"automatic detection.*select"):
+        detect_rope(skin, k, res)
+    with pytest.raises(TrackError, match=r"automatic detection found no rope.*select"):
+        auto_init_frame(skin)
+
+
+def test_rope_still_at_says_whether_the_init_window_moves():
+    from ropemocap_addon.core.tracker.selection import rope_still_at
+
+    session, rope = pendulum_rope_and_patch()
+    for k, still in ((10, True), (int(2.5 * FPS), False)):
+        res = resolve(TrackParams(), session.fps, session.metres_per_unit, session.n_frames - k)
+        o0, o1 = int(session.offsets[k]), int(session.offsets[k + 1])
+        points = o0 + np.flatnonzero([session.fragment_names[f] in rope for f in session.fragment_ids[o0:o1]])
+        got, why = rope_still_at(session, points, k, res)
+        assert got is still and (why == "" if still else "move more than 5 cm" in why)

@@ -371,6 +371,14 @@ class MotionDetection(Detection):
     moved: bool = False
     #: the longest chain of links sharing no point with this one (its number of markers)
     rival_markers: int = 0
+    #: triples seen moving long enough to tell a rope's bends (or taut line) from a body's kept shape
+    n_judged: int = 0
+
+    @property
+    def shown(self) -> bool:
+        """The motion showed this chain's shape is a body's, not a rope's: some of its triples kept a shape that
+        is no straight line while they moved (then the frame's shape alone must not call it a rope)."""
+        return self.moved and self.n_judged > 0 and (self.motion_term < 1.0 or self.n_rigid > 0)
 
     def why_not(self) -> str:
         """Plain words: what makes this chain not (surely) a rope."""
@@ -383,7 +391,7 @@ class MotionDetection(Detection):
                        f"move and bend (a rope has at least {MOTION_FULL_MARKERS})")
         if self.n_rigid:
             out.append(f"{self.n_rigid} of its {self.n_moving} moving bends keep their shape (a rigid body's cluster)")
-        if self.moved and self.motion_term == 0.0 and not self.n_rigid:
+        if self.moved and not self.n_judged:
             out.append("its shape was not seen long enough to tell a rope's bends from a body's kept shape")
         elif self.moved and self.motion_term < 1.0:
             out.append(f"few of its moving bends bend or stay taut (motion {self.motion_term:.2f}: a body's markers "
@@ -560,12 +568,13 @@ def _judge(path, rival, st) -> MotionDetection:
     motion_term = min(1.0, rope_like / judged / ROPE_LIKE_FULL) if judged else 0.0
     markers_term = min(1.0, max(0.0, (len(path) - 2) / (MOTION_FULL_MARKERS - 2)))
     # a rival chain that is no rope by itself (fewer markers than a rope has) does not make this one unsure
-    uniqueness = 1.0 - rival / len(path) if rival >= MOTION_FULL_MARKERS else 1.0
+    uniqueness = max(0.0, 1.0 - rival / len(path)) if rival >= MOTION_FULL_MARKERS else 1.0
     det = MotionDetection(path=list(path), spacing_m=med,
                           confidence=markers_term * regularity * motion_term * uniqueness,
                           markers_term=markers_term, regularity=regularity, uniqueness=uniqueness,
                           chords_m=st["d0"][path[:-1], path[1:]], motion_term=motion_term, n_bending=int(n_bend),
-                          n_rigid=int(n_rigid), n_moving=len(seen), rest_m=rest, moved=moved, rival_markers=rival)
+                          n_rigid=int(n_rigid), n_moving=len(seen), rest_m=rest, moved=moved, rival_markers=rival,
+                          n_judged=int(judged))
     in_path = np.zeros(st["p_n"], dtype=bool)
     in_path[path] = True
     for name, end in (("first", path[0]), ("last", path[-1])):

@@ -1,11 +1,11 @@
 """Turn a RopeSelection into the rope's points at the init frame, with clear errors.
 
-Automatic detection (no commercial tool has it) looks, at the init frame, for
-the chain of points that (a) stay still over the init window and (b) are
-evenly spaced along the chain, chords never longer than the spacing (a rope's
-markers are taped at regular intervals; a body's markers sit in clusters at
-varied distances): autodetect.py. It reports a confidence and refuses when
-unsure instead of picking character markers.
+Automatic detection (no commercial tool has it) follows the frame's points along their fragments over the
+whole take and takes the longest chain of links (pairs seen moving together whose distance never exceeds one
+rest spacing, regular along the chain) whose triples bend or stay a taut straight line (autodetect.py;
+docs/tracker.md, "Auto-detect"). Where nothing moves, the frame's shape alone is judged (a chain of still,
+evenly spaced points). It reports a confidence and refuses when unsure instead of picking character markers,
+naming what it saw and what to do.
 """
 
 from __future__ import annotations
@@ -224,6 +224,10 @@ def detect_rope(session, k0: int, res, tracklets=None) -> tuple[np.ndarray, str]
             return still, (_motion_note(det, frame_no) + f"; carried on to {len(still)} markers by the frame's "
                            f"shape ({still_note})")
         return found, _motion_note(det, frame_no)
+    if det is not None and det.shown:  # the motion judged the best chain's shape, and it is no rope
+        raise TrackError(f"automatic detection is unsure at frame {frame_no}: in the take's motion the best "
+                         f"chain ({_names(session, all_idx[det.path])}) is not surely a rope: {det.why_not()} "
+                         f"({_motion_note(det, frame_no)}): {_WHAT_TO_DO}")
     # not shown by the motion: the frame's shape alone, as strictly as before (the refusal says both)
     return _detect_still(session, k0, res, all_idx, det)
 
@@ -307,12 +311,16 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
         if det is None:
             continue
         if det.confidence < AUTO_MOTION_MIN_CONFIDENCE or not det.moved:
-            if best_refusal is None or det.confidence > best_refusal[1].confidence:
+            worst = best_refusal[1] if best_refusal else None
+            if worst is None or (det.shown, det.confidence) > (worst.shown, worst.confidence):
                 best_refusal = (k, det, o0)
             continue
         found.append((k, det, o0))
     if not found:
-        still = _still_init_frame(session, res, tries)
+        # only when the motion judged no chain's shape anywhere (nothing rope-like moves) does the frame's
+        # shape alone decide
+        shown = best_refusal is not None and best_refusal[1].shown
+        still = None if shown else _still_init_frame(session, res, tries)
         if still is not None:
             return still
         if best_refusal is None:
