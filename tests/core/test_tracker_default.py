@@ -334,6 +334,97 @@ def test_best_assign_serves_the_most_traces():
             assert sum(cost[i, got[i]] for i in range(a) if got[i] >= 0) == pytest.approx(best[1])
 
 
+def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
+    """Online, a whip-like end: a rope swinging at up to 7 m/s loses its end markers 6-9 at frame 61;
+    marker 7 is seen once, at 101; 6 is back at 105, 7 at 107, 9 at 109, 8 at 112. By then the end's
+    predictions are off by more than a spacing and the search radii are large: at 105 the radius gates
+    let trace 7 take marker 6's point, one spacing from the riding trace 5 (the anchor), and the end's
+    identities would shift by one (7 <- 6, 8 <- 7, 9 <- 8). A point within one spacing's reach of the
+    anchor is the next marker's while that marker's trace (6) gets nothing: every trace takes its own
+    marker, and each is on it from frame 112."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=7.0)
+    dense = true.copy()
+    for j, back in ((6, 105), (7, 107), (8, 112), (9, 109)):
+        dense[61:back, j] = np.nan
+    dense[101, 7] = true[101, 7]
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
+    check_labels(s, dense, r)
+    assert np.all(r.rope_status[112:, 6:] == OBSERVED)
+
+
+def test_the_end_markers_back_together_are_not_taken_one_along():
+    """Online, a rope swinging at up to 2 m/s loses its end markers 6-9 from frame 107 (marker 5 with them
+    until 150); marker 7 is seen once, at frame 140; markers 6 and 7 come back at 200, 8 and 9 at 205.
+    Every prediction of the end is off by more than a spacing by then, and the search radii are large:
+    of the traces claiming together, the one whose prediction is the nearer its point (trace 7, seen
+    later) anchors the others, so trace 8 may not take marker 9's point (one marker along, a point
+    within one spacing of the anchor as marker 8 would be) while trace 9 waits. Every trace takes its
+    own marker back, on the frame it comes back."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=2.0)
+    dense = true.copy()
+    dense[107:150, 5] = np.nan
+    dense[107:200, 6:8] = np.nan
+    dense[140, 7] = true[140, 7]
+    dense[107:205, 8:10] = np.nan
+    s = session_of(dense, ids=False)
+    sel = RopeSelection(kind="points", point_indices=np.arange(s.offsets[0], s.offsets[0] + 10))
+    r = track(s, sel, 0, TrackParams(online=True))
+    vis = check_labels(s, dense, r)
+    np.testing.assert_array_equal(r.rope_status == OBSERVED, vis)
+
+
+def test_two_traces_claiming_together_keep_the_spacing_between_them():
+    """Online, a rope swinging at up to 3 m/s is hidden whole (its bottom half from frame 109 to 160, its
+    top half from 122 to 145) but for markers 1 and 8, seen for two frames at 134. Nothing rides, so
+    each claim is gated only by its search radius, and trace 7's (lost the longer) passes marker 8's
+    point: taken together with trace 1's claim of marker 1, the two would be further apart than the six
+    spacings of rope between traces 1 and 7. That claim is dropped and marker 8 goes to trace 8."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=3.0)
+    dense = true.copy()
+    dense[109:160, 5:10] = np.nan
+    dense[122:145, 0:5] = np.nan
+    dense[134:136, [1, 8]] = true[134:136, [1, 8]]
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
+    check_labels(s, dense, r)
+    assert np.all(r.rope_status[134:136, [1, 8]] == OBSERVED)
+
+
+def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
+    """Online, a rope swinging at up to 7 m/s loses its end markers 5-9 at frame 40; marker 8 is seen
+    once, at 94, and is back for good at 100 (5 at 101, 6 and 9 at 107, 7 at 109). At 100 the rope end
+    (trace 9, lost for 60 frames) has the largest search radius, so by distance over radius its claim
+    of marker 8's point is the cheaper; trace 8, seen six frames before, has a radius several times
+    smaller and predicts the point nearer: the surer trace takes it, and trace 9 its own marker later."""
+    from test_tracker_fragments import moving_rope_take
+
+    true = moving_rope_take(speed=7.0)
+    dense = true.copy()
+    for j, back in ((5, 101), (6, 107), (7, 109), (8, 100), (9, 107)):
+        dense[40:back, j] = np.nan
+    dense[94, 8] = true[94, 8]
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
+    vis = check_labels(s, dense, r)
+    np.testing.assert_array_equal(r.rope_status == OBSERVED, vis)
+
+
+# --- the online rules no take shows yet ---------------------------------------------------------------
+# Five rules of the online matching (a free neighbour's marker, a neighbour's fresh prediction, a waiting
+# trace between riding or claiming neighbours, a long-lost trace pulled between its neighbours): with any
+# one of them off, none of 2,100 hand-made takes of this file's fixtures (occlusions, flickers, swings up
+# to 7 m/s) whose labels were all right got a wrong one, nor did the six sample sessions (issue 15, item 5).
+# Until a take shows what each is for (or the rule goes), they are pinned on the step itself: a
+# DefaultPass with only the fields that step reads.
+
+
 def _bare_pass(points, n_traces=10):
     """A DefaultPass with only what its assignment step reads: points (N, 3) m, 0.1 m rest spacing."""
     from types import SimpleNamespace
@@ -357,6 +448,21 @@ def _assign(pas, free, riding, cidx, cost, pred, geom=None):
     if geom is None:
         geom = _anchor_geom(free, riding, np.full((len(riding), 3), 100.0))
     return pas._assign(free, riding, cidx, cost, replace(geom, pred=np.asarray(pred, np.float64)[None]))
+
+
+def _anchor_geom(free, riding, riding_pos, pred=None):
+    """The frame's FrameGeometry that _assign reads: each free trace's nearest riding neighbour on each
+    side (riding_pos (Rr, 3) at the frame), predictions pred (Fr, 3), search radii of a gap of a few frames."""
+    at = np.searchsorted(riding, free)
+    has_l, has_r = at > 0, at < len(riding)
+    li, ri = np.clip(at - 1, 0, len(riding) - 1), np.clip(at, 0, len(riding) - 1)
+    pl, pr = riding_pos[li][None], riding_pos[ri][None]
+    pred = np.zeros((len(free), 3)) if pred is None else pred
+    return FrameGeometry(pred=np.asarray(pred, dtype=np.float64)[None], radius=np.full((1, len(free)), 0.09),
+                         pl=pl, pr=pr, has_l=has_l, has_r=has_r,
+                         adj_l=has_l & (riding[li] == free - 1), adj_r=has_r & (riding[ri] == free + 1),
+                         dl=np.where(has_l, (free - riding[li]) * SPACING, 1.0),
+                         dr=np.where(has_r, (riding[ri] - free) * SPACING, 1.0), lk=np.zeros(len(free), np.int64))
 
 
 def test_a_trace_does_not_take_its_free_neighbours_marker():
@@ -399,59 +505,43 @@ def test_a_trace_does_not_take_the_marker_its_neighbour_predicts_to_serve_both()
     np.testing.assert_array_equal(got, [0, 1])
 
 
-def test_two_traces_claiming_together_keep_the_spacing_between_them():
-    """Online, a rope swinging at up to 3 m/s is hidden whole (its bottom half from frame 109 to 160, its
-    top half from 122 to 145) but for markers 1 and 8, seen for two frames at 134. Nothing rides, so
-    each claim is gated only by its search radius, and trace 7's (lost the longer) passes marker 8's
-    point: taken together with trace 1's claim of marker 1, the two would be further apart than the six
-    spacings of rope between traces 1 and 7. That claim is dropped and marker 8 goes to trace 8."""
-    from test_tracker_fragments import moving_rope_take
+def test_a_point_between_the_riding_neighbours_of_a_waiting_trace_is_left_to_it():
+    """Trace 6 free (markers 5 and 7 ride, 0.1 m either side), its gates refusing the point that comes
+    back between them (a flickering marker leaves it no velocity to predict by); trace 0, lost a while
+    with a larger radius, would take it. That point is marker 6: it is left alone. Trace 0 takes it
+    when its radius is the smaller, or when the point is out of reach of marker 7."""
+    free, riding = np.array([0, 6]), np.array([5, 7])
 
-    true = moving_rope_take(speed=3.0)
-    dense = true.copy()
-    dense[109:160, 5:10] = np.nan
-    dense[122:145, 0:5] = np.nan
-    dense[134:136, [1, 8]] = true[134:136, [1, 8]]
-    s = session_of(dense)
-    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
-    check_labels(s, dense, r)
-    assert np.all(r.rope_status[134:136, [1, 8]] == OBSERVED)
+    def geom(radius_0):
+        return FrameGeometry(has_l=np.array([False, True]), has_r=np.array([True, True]),
+                             adj_l=np.array([False, True]), adj_r=np.array([False, True]),
+                             dl=np.array([1.0, SPACING]), dr=np.array([0.5, SPACING]),
+                             pl=np.array([[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]]),
+                             pr=np.array([[[0.5, 0.0, 0.0], [0.7, 0.0, 0.0]]]),
+                             radius=np.array([[radius_0, 0.25]]), pred=np.zeros((1, 2, 3)), lk=np.zeros(2, np.int64))
 
-
-def _anchor_geom(free, riding, riding_pos, pred=None):
-    """The frame's FrameGeometry that _assign reads: each free trace's nearest riding neighbour on each
-    side (riding_pos (Rr, 3) at the frame), predictions pred (Fr, 3), search radii of a gap of a few frames."""
-    at = np.searchsorted(riding, free)
-    has_l, has_r = at > 0, at < len(riding)
-    li, ri = np.clip(at - 1, 0, len(riding) - 1), np.clip(at, 0, len(riding) - 1)
-    pl, pr = riding_pos[li][None], riding_pos[ri][None]
-    pred = np.zeros((len(free), 3)) if pred is None else pred
-    return FrameGeometry(pred=np.asarray(pred, dtype=np.float64)[None], radius=np.full((1, len(free)), 0.09),
-                         pl=pl, pr=pr, has_l=has_l, has_r=has_r,
-                         adj_l=has_l & (riding[li] == free - 1), adj_r=has_r & (riding[ri] == free + 1),
-                         dl=np.where(has_l, (free - riding[li]) * SPACING, 1.0),
-                         dr=np.where(has_r, (riding[ri] - free) * SPACING, 1.0), lk=np.zeros(len(free), np.int64))
+    cost = np.array([[0.4], [np.inf]])
+    pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0]])
+    pas = _bare_pass([[0.6, 0.03, 0.0]])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.5)), [-1, -1])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.2)), [0, -1])
+    pas = _bare_pass([[0.55, 0.1, 0.0]])  # 0.18 m from marker 7: beyond its reach
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.5)), [0, -1])
 
 
-def test_a_trace_far_from_its_anchor_does_not_take_the_marker_next_to_it():
-    """Online, a whip-like end: a rope swinging at up to 7 m/s loses its end markers 6-9 at frame 61;
-    marker 7 is seen once, at 101; 6 is back at 105, 7 at 107, 9 at 109, 8 at 112. By then the end's
-    predictions are off by more than a spacing and the search radii are large: at 105 the radius gates
-    let trace 7 take marker 6's point, one spacing from the riding trace 5 (the anchor), and the end's
-    identities would shift by one (7 <- 6, 8 <- 7, 9 <- 8). A point within one spacing's reach of the
-    anchor is the next marker's while that marker's trace (6) gets nothing: every trace takes its own
-    marker, and each is on it from frame 112."""
-    from test_tracker_fragments import moving_rope_take
-
-    true = moving_rope_take(speed=7.0)
-    dense = true.copy()
-    for j, back in ((6, 105), (7, 107), (8, 112), (9, 109)):
-        dense[61:back, j] = np.nan
-    dense[101, 7] = true[101, 7]
-    s = session_of(dense)
-    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
-    check_labels(s, dense, r)
-    assert np.all(r.rope_status[112:, 6:] == OBSERVED)
+def test_a_neighbour_claiming_in_the_same_frame_counts_as_riding_for_the_waiting_trace():
+    """As above, but marker 7 comes back in the same frame (trace 7 claims it) instead of riding: the
+    point between marker 5 and trace 7's new point is still left to trace 6."""
+    free, riding = np.array([0, 6, 7]), np.array([5])
+    geom = FrameGeometry(has_l=np.array([False, True, True]), has_r=np.array([True, False, False]),
+                         adj_l=np.array([False, True, False]), adj_r=np.array([False, False, False]),
+                         dl=np.array([1.0, SPACING, 2 * SPACING]), dr=np.array([0.5, 1.0, 1.0]),
+                         pl=np.array([[[0.5, 0.0, 0.0]] * 3]), pr=np.array([[[0.5, 0.0, 0.0]] * 3]),
+                         radius=np.array([[0.5, 0.25, 0.1]]), pred=np.zeros((1, 3, 3)), lk=np.zeros(3, np.int64))
+    pas = _bare_pass([[0.6, 0.03, 0.0], [0.7, 0.0, 0.0]])
+    cost = np.array([[0.4, np.inf], [np.inf, np.inf], [np.inf, 0.1]])
+    pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0], [0.7, 0.01, 0.0]])
+    np.testing.assert_array_equal(_assign(pas, free, riding, np.arange(2), cost, pred, geom), [-1, -1, 1])
 
 
 def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
@@ -483,84 +573,3 @@ def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
     assert np.linalg.norm(pred - riding_now[0, 1]) <= reach
     marker = np.array([0.1, 0.0, 0.0])
     assert np.linalg.norm(pred - marker) < SPACING < geom.radius[0, 0]
-
-
-def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
-    """Online, a rope swinging at up to 7 m/s loses its end markers 5-9 at frame 40; marker 8 is seen
-    once, at 94, and is back for good at 100 (5 at 101, 6 and 9 at 107, 7 at 109). At 100 the rope end
-    (trace 9, lost for 60 frames) has the largest search radius, so by distance over radius its claim
-    of marker 8's point is the cheaper; trace 8, seen six frames before, has a radius several times
-    smaller and predicts the point nearer: the surer trace takes it, and trace 9 its own marker later."""
-    from test_tracker_fragments import moving_rope_take
-
-    true = moving_rope_take(speed=7.0)
-    dense = true.copy()
-    for j, back in ((5, 101), (6, 107), (7, 109), (8, 100), (9, 107)):
-        dense[40:back, j] = np.nan
-    dense[94, 8] = true[94, 8]
-    s = session_of(dense)
-    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=True))
-    vis = check_labels(s, dense, r)
-    np.testing.assert_array_equal(r.rope_status == OBSERVED, vis)
-
-
-def test_a_point_between_the_riding_neighbours_of_a_waiting_trace_is_left_to_it():
-    """Trace 6 free (markers 5 and 7 ride, 0.1 m either side), its gates refusing the point that comes
-    back between them (a flickering marker leaves it no velocity to predict by); trace 0, lost a while
-    with a larger radius, would take it. That point is marker 6: it is left alone. Trace 0 takes it
-    when its radius is the smaller, or when the point is out of reach of marker 7."""
-    free, riding = np.array([0, 6]), np.array([5, 7])
-
-    def geom(radius_0):
-        return FrameGeometry(has_l=np.array([False, True]), has_r=np.array([True, True]),
-                             adj_l=np.array([False, True]), adj_r=np.array([False, True]),
-                             dl=np.array([1.0, SPACING]), dr=np.array([0.5, SPACING]),
-                             pl=np.array([[[0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]]),
-                             pr=np.array([[[0.5, 0.0, 0.0], [0.7, 0.0, 0.0]]]),
-                             radius=np.array([[radius_0, 0.25]]), pred=np.zeros((1, 2, 3)), lk=np.zeros(2, np.int64))
-
-    cost = np.array([[0.4], [np.inf]])
-    pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0]])
-    pas = _bare_pass([[0.6, 0.03, 0.0]])
-    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.5)), [-1, -1])
-    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.2)), [0, -1])
-    pas = _bare_pass([[0.55, 0.1, 0.0]])  # 0.18 m from marker 7: beyond its reach
-    np.testing.assert_array_equal(_assign(pas, free, riding, np.array([0]), cost, pred, geom(0.5)), [0, -1])
-
-
-def test_the_end_markers_back_together_are_not_taken_one_along():
-    """Online, a rope swinging at up to 2 m/s loses its end markers 6-9 from frame 107 (marker 5 with them
-    until 150); marker 7 is seen once, at frame 140; markers 6 and 7 come back at 200, 8 and 9 at 205.
-    Every prediction of the end is off by more than a spacing by then, and the search radii are large:
-    of the traces claiming together, the one whose prediction is the nearer its point (trace 7, seen
-    later) anchors the others, so trace 8 may not take marker 9's point (one marker along, a point
-    within one spacing of the anchor as marker 8 would be) while trace 9 waits. Every trace takes its
-    own marker back, on the frame it comes back."""
-    from test_tracker_fragments import moving_rope_take
-
-    true = moving_rope_take(speed=2.0)
-    dense = true.copy()
-    dense[107:150, 5] = np.nan
-    dense[107:200, 6:8] = np.nan
-    dense[140, 7] = true[140, 7]
-    dense[107:205, 8:10] = np.nan
-    s = session_of(dense, ids=False)
-    sel = RopeSelection(kind="points", point_indices=np.arange(s.offsets[0], s.offsets[0] + 10))
-    r = track(s, sel, 0, TrackParams(online=True))
-    vis = check_labels(s, dense, r)
-    np.testing.assert_array_equal(r.rope_status == OBSERVED, vis)
-
-
-def test_a_neighbour_claiming_in_the_same_frame_counts_as_riding_for_the_waiting_trace():
-    """As above, but marker 7 comes back in the same frame (trace 7 claims it) instead of riding: the
-    point between marker 5 and trace 7's new point is still left to trace 6."""
-    free, riding = np.array([0, 6, 7]), np.array([5])
-    geom = FrameGeometry(has_l=np.array([False, True, True]), has_r=np.array([True, False, False]),
-                         adj_l=np.array([False, True, False]), adj_r=np.array([False, False, False]),
-                         dl=np.array([1.0, SPACING, 2 * SPACING]), dr=np.array([0.5, 1.0, 1.0]),
-                         pl=np.array([[[0.5, 0.0, 0.0]] * 3]), pr=np.array([[[0.5, 0.0, 0.0]] * 3]),
-                         radius=np.array([[0.5, 0.25, 0.1]]), pred=np.zeros((1, 3, 3)), lk=np.zeros(3, np.int64))
-    pas = _bare_pass([[0.6, 0.03, 0.0], [0.7, 0.0, 0.0]])
-    cost = np.array([[0.4, np.inf], [np.inf, np.inf], [np.inf, 0.1]])
-    pred = np.array([[0.6, 0.2, 0.0], [0.6, -0.1, 0.0], [0.7, 0.01, 0.0]])
-    np.testing.assert_array_equal(_assign(pas, free, riding, np.arange(2), cost, pred, geom), [-1, -1, 1])
