@@ -22,12 +22,38 @@ import numpy as np
 from . import anim_keys
 
 
+def _settings_pointers(scene, keep):
+    """[(item, property, object)]: the add-on's scene settings that point at an object not in `keep`
+    (the panel's per-trace results point at the trace empties)."""
+    props = getattr(scene, "ropemocap", None)
+    found = []
+    if props is None:
+        return found
+    for prop in props.bl_rna.properties:
+        if prop.type != 'COLLECTION':
+            continue
+        for item in getattr(props, prop.identifier):
+            for sub in item.bl_rna.properties:
+                if sub.type == 'POINTER' and sub.identifier != "rna_type":
+                    value = getattr(item, sub.identifier)
+                    if isinstance(value, bpy.types.Object) and value not in keep:
+                        found.append((item, sub.identifier, value))
+    return found
+
+
 @contextmanager
 def evaluating_only(scene, objects):
     """Exclude, for the duration, every top-level collection of the view layer holding none of
-    `objects` (objects in the scene's root collection always stay)."""
+    `objects` (objects in the scene's root collection always stay).
+
+    The scene's own settings that point at other objects (the panel's trace results) are cleared for
+    the duration too: the depsgraph evaluates the animation of whatever a scene's properties point at,
+    excluded or not (a ten-minute take's 14 trace actions: 145 MB copied at the first evaluation)."""
     view_layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
     needed = {coll for ob in objects for coll in ob.users_collection}
+    pointers = _settings_pointers(scene, set(objects))
+    for item, name, _value in pointers:
+        setattr(item, name, None)
     changed = []
     for layer in view_layer.layer_collection.children:
         coll = layer.collection
@@ -41,6 +67,16 @@ def evaluating_only(scene, objects):
         for layer in view_layer.layer_collection.children:
             if layer.collection.name in changed:
                 layer.exclude = False
+        for item, name, value in pointers:
+            setattr(item, name, value)
+
+
+def release_evaluation(scene) -> None:
+    """Drop the evaluated copies the view layer's depsgraph holds (every collection out of it for one
+    update): a long take's skeleton action is copied there, 76 MB, until the next evaluation needs it."""
+    with evaluating_only(scene, []):
+        view_layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
+        view_layer.update()
 
 
 def keyed_paths(objects, frames) -> np.ndarray:

@@ -57,7 +57,7 @@ import numpy as np
 
 from ..core import align
 from ..core.session import UNIT_TO_METRES
-from . import anim_keys, empties, hand_holds, long_bvh, name_markers, rope_ends, tags
+from . import anim_keys, empties, hand_holds, long_bvh, name_markers, pose_sampling, rope_ends, tags
 from .hand_holds import Attachment, attach_rope_ends, find_rope_holds  # noqa: F401  (the recombine API)
 from .pose_sampling import evaluating_only, object_paths, sample_bone_heads, sample_object_paths  # noqa: F401
 
@@ -327,6 +327,7 @@ def align_skeleton(context, armature, markers, marker_names, *, capture_fps: flo
     ratio = capture_fps / skeleton_fps
     on_grid = align.resample_paths(paths, skeleton_fps, capture_fps)  # sample i = import frame first + i/ratio
     markers = np.asarray(markers)  # float32 or float64: a long take's markers are not copied
+    pose_sampling.release_evaluation(scene)  # the search's arrays, not the skeleton's evaluated copy, at its peak
     try:
         if offset is None:
             found = align.find_offset(on_grid, markers)
