@@ -123,8 +123,8 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
     the rope moves. So the order is the path through the points with the least total *longest chord*
     their fragments show (:func:`longest_chords`; where the fragments show nothing but k0, that is the
     chain order of the points there). Each rest spacing is the chord in the init window, or the
-    longest chord of its two markers where that is clearly longer (still a lower bound: the tracking
-    that follows measures it again, methods.RELABEL_PASSES). Trace 0 as in :func:`initialise`.
+    longest chord of its two markers where that is longer (both lower bounds: the tracking that follows
+    measures it again, methods.RELABEL_PASSES). Trace 0 as in :func:`initialise`.
     """
     init_points = np.asarray(init_points, dtype=np.int64)
     pts0 = session.points[init_points].astype(np.float64)
@@ -146,45 +146,59 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
                      "than neighbours)")
     idx, pos, init_points, pts0 = idx[:, order], pos[:, order], init_points[order], pts0[order]
     # the chords as seen in the window (a marker taped off its even place gives a short chord that is no
-    # bend, so none is raised to the median), unless the fragments show the two farther apart by more
-    # than a marker's tolerance: then the rope was bent at the init frame (the same test as the
-    # relabelling's in methods; below it, a high percentile of noisy chords is noise, not length)
+    # bend, so none is raised to the median), or the longest chord where the fragments show more: both
+    # are lower bounds of the rope between the two
     seen = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit, bent_fraction=None)
-    far = longest[order[:-1], order[1:]]
-    rest = np.where(far > seen + res.units(res.spacing_tol_m), far, seen)
+    rest = np.maximum(seen, longest[order[:-1], order[1:]])
     return InitResult(init_points, idx, pos, pos.mean(axis=0), rest, notes)
 
 
 #: the longest chords are read at most at this many frames, spread over the fragments' lives
 CHORD_FRAMES = 2048
+#: a measured chord's REST_PERCENTILE-th percentile overshoots the true one by this many sigmas of its
+#: noise (2.33: the normal distribution's 99th percentile)
+NOISE_SIGMAS = 2.33
 
 
 def longest_chords(session, tracklets, init_points: np.ndarray, k0: int) -> np.ndarray:
     """(R, R) float64, for each two of the selected points (R,), the longest distance between them that
-    their fragments show where both are seen (at k0 they are; a fragment is one marker all its life):
-    its REST_PERCENTILE-th percentile.
-    Read at CHORD_FRAMES frames at most, spread over the fragments' lives, k0 among them."""
+    their fragments show where both are seen (at k0 they are; a fragment is one marker all its life),
+    less the markers' noise: the REST_PERCENTILE-th percentile of the measured chords, less that
+    percentile of the chord's noise (NOISE_SIGMAS of its sigma, read from how the chord jitters from
+    one frame to the next). A measured chord is the true one plus noise, so its high percentile
+    overshoots the rope by about that much where the rope is often taut, and a spacing too long loosens
+    every bound built on it.
+    Read at CHORD_FRAMES frames at most (in pairs of consecutive frames, for the jitter), spread over
+    the fragments' lives, k0 among them."""
     t = tracklets.point_tracklet[init_points].astype(np.int64)
     lo, hi = int(tracklets.first[t].min()), int(tracklets.last[t].max())
     frames = np.arange(lo, hi + 1)
     if len(frames) > CHORD_FRAMES:
-        frames = np.union1d(np.linspace(lo, hi, CHORD_FRAMES).round().astype(np.int64), [k0])
+        starts = np.linspace(lo, hi - 1, CHORD_FRAMES // 2).round().astype(np.int64)
+        frames = np.union1d(np.concatenate((starts, starts + 1)), [k0])
     first, last = tracklets.first[t][None, :], tracklets.last[t][None, :]
     alive = (frames[:, None] >= first) & (frames[:, None] <= last)  # (n, R)
     rel = np.clip(frames[:, None] - first, 0, tracklets.length[t][None, :] - 1)
     pts = session.points[tracklets.order[tracklets.start[t][None, :] + rel]].astype(np.float64)  # (n, R, 3)
     pts[~alive] = np.nan
     d = np.sqrt(((pts[:, :, None, :] - pts[:, None, :, :]) ** 2).sum(axis=3))  # (n, R, R), NaN unseen
-    # a high percentile, not the maximum: the maximum of thousands of noisy chords overshoots the rope,
-    # and a spacing too long loosens every bound built on it (the estimator of state.refine_rest_spacing:
-    # np.percentile's, interpolated between the two nearest of the seen chords; the unseen sort first)
+    # the noise: a robust sigma of the chord's change between consecutive frames (two noisy chords)
+    step = np.where((np.diff(frames) == 1)[:, None, None], np.abs(np.diff(d, axis=0)), np.nan)
+    with np.errstate(all="ignore"):
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # pairs never seen in consecutive frames
+            sigma = 1.4826 * np.nanmedian(step, axis=0) / np.sqrt(2.0)
+    sigma = np.where(np.isfinite(sigma), sigma, 0.0)
+    # the percentile as np.percentile computes it (state.refine_rest_spacing's estimator), interpolated
+    # between the two nearest of the seen chords (the unseen sort first)
     seen = np.count_nonzero(np.isfinite(d), axis=0)  # (R, R), >= 1: k0
     d = np.sort(np.where(np.isfinite(d), d, -np.inf), axis=0)
     rank = REST_PERCENTILE / 100.0 * (seen - 1)  # among the seen
     below = np.floor(rank).astype(np.int64)
     lo = np.take_along_axis(d, (len(frames) - seen + below)[None], axis=0)[0]
     hi = np.take_along_axis(d, (len(frames) - seen + np.minimum(below + 1, seen - 1))[None], axis=0)[0]
-    return lo + (rank - below) * (hi - lo)
+    return np.maximum(lo + (rank - below) * (hi - lo) - NOISE_SIGMAS * sigma, 0.0)
 
 
 def rope_order(session, tracklets, init_points, k0: int, res, positions: np.ndarray, notes: list) -> np.ndarray:
