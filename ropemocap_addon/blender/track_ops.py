@@ -19,8 +19,8 @@ from bpy.props import BoolProperty, EnumProperty
 
 from ..core import corrections
 from ..core.errors import CommandError
-from ..core.tracker import chain
 from ..core.tracker.api import INVENTED, RopeSelection, TrackParams
+from ..core.tracker.pipeline import selection_order
 from . import (
     anim_keys,
     build_character,
@@ -121,10 +121,9 @@ def pick_rope_markers(context, objects):
                         f"least {MIN_ROPE_MARKERS} visible marker empties of the take '{take.name}' on a frame "
                         "where the rope hangs still")
     heights = to_blender(session.points[rows], options)[:, 2]
-    # Along the rope, from the higher end: the order the tracker gives its traces (trace 0 first).
-    file_points = session.points[rows].astype(np.float64)
-    order = chain.orient_high_end_first(chain.chain_order(file_points), file_points, session.up_index,
-                                        tie=chain.END_TIE_M / session.metres_per_unit)
+    # Along the rope, from the higher end: the order the default tracker gives its traces (trace 0 first),
+    # read from the markers' motion around this frame
+    order = selection_order(session, np.asarray(rows, dtype=np.int64), k)
     props = scene.ropemocap
     _store_rope_markers(props, [(present[i], float(heights[i])) for i in order])
     props.init_frame = frame

@@ -205,3 +205,16 @@ def test_a_rope_hidden_whole_while_it_swings_is_picked_up_again():
     r = track(s, RopeSelection(kind="points", point_indices=np.arange(10)), 0)
     check_labels(s, dense, r)
     assert np.mean(r.rope_status[190:] == OBSERVED) > 0.98
+
+
+def test_the_order_shown_before_tracking_is_the_trackers():
+    """selection_order (what the Blender panel lists before Track Rope) reads the folded rope's order from
+    its markers' motion, as track() does."""
+    from ropemocap_addon.core.tracker.pipeline import selection_order
+
+    dense = folded_rope_take()
+    dense[1:60, 2] = np.nan
+    s = session_of(dense)
+    shuffled = np.array([5, 0, 8, 3, 1, 7, 2, 6, 4])  # the points of frame 0, in the user's pick order
+    order = selection_order(s, int(s.offsets[0]) + shuffled, 0)
+    np.testing.assert_array_equal(shuffled[order], np.arange(9))

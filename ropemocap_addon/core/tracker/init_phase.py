@@ -136,9 +136,7 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
         frames[:, None], tracklets.last[t][None, :]) - tracklets.first[t][None, :]], -1).astype(np.int64)
     pos = np.where(alive[:, :, None], session.points[np.maximum(idx, 0)].astype(np.float64), pts0[None])
     notes = []
-    longest = longest_chords(session, tracklets, init_points, k0)
-    order = orient_high_end_first(chain_order_from_distances(longest), pts0, session.up_index,
-                                  END_TIE_M / session.metres_per_unit)
+    order, longest = order_from_motion(session, tracklets, init_points, k0)
     at_k0 = chain_order(pts0)
     if not (np.array_equal(order, at_k0) or np.array_equal(order, at_k0[::-1])):
         notes.append("init: rope order read from the markers' motion around the init frame (at the init "
@@ -151,6 +149,17 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
     seen = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit, bent_fraction=None)
     rest = np.maximum(seen, longest[order[:-1], order[1:]])
     return InitResult(init_points, idx, pos, pos.mean(axis=0), rest, notes)
+
+
+def order_from_motion(session, tracklets, init_points: np.ndarray, k0: int):
+    """((R,) order along the rope, trace 0 the higher end; (R, R) longest chords) of the points
+    `init_points` (R,) selected at frame index k0: the path through them with the least total longest
+    chord (:func:`longest_chords`)."""
+    longest = longest_chords(session, tracklets, init_points, k0)
+    pts0 = session.points[init_points].astype(np.float64)
+    order = orient_high_end_first(chain_order_from_distances(longest), pts0, session.up_index,
+                                  END_TIE_M / session.metres_per_unit)
+    return order, longest
 
 
 #: the longest chords are read at most at this many frames, spread over the fragments' lives

@@ -12,6 +12,7 @@ from .character import link_character, rope_claims_on_character
 from .errors import Cancelled
 from .gap_repair import repair_gaps
 from .hand_fill import HAND_REACH_M, CharacterPoints
+from .init_phase import order_from_motion
 from .methods import method_for
 from .params import resolve
 from .rope_dynamics import RopeDynamics
@@ -124,3 +125,12 @@ def lowest_rope_height(arrays: RopeArrays, up_index: int) -> float | None:
 def observed_fraction(result: TrackResult) -> float:
     """Share of (frame, trace) samples that are observed."""
     return float(np.mean(result.rope_status == OBSERVED)) if result.rope_status.size else 0.0
+
+
+def selection_order(session, point_indices, k0: int, params: TrackParams | None = None) -> np.ndarray:
+    """(R,) the order along the rope (trace 0 first) that the default methods give the points
+    `point_indices` (R,) selected at frame index k0, read from their fragments' motion
+    (init_phase.order_from_motion): what the Blender panel shows before tracking."""
+    res = resolve(params or TrackParams(), session.fps, session.metres_per_unit, session.n_frames - k0)
+    tracklets = build_tracklets(session, res.units(res.jump_m))
+    return order_from_motion(session, tracklets, np.asarray(point_indices, dtype=np.int64), k0)[0]
