@@ -331,6 +331,7 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
         raise TrackError(f"automatic detection found no rope in {len(tries)} frames tried across the take: the best "
                          f"chain, at frame {at} ({_names(session, o0 + np.asarray(det.path))}), is not surely a rope: "
                          f"{det.why_not()} (confidence {det.confidence:.2f}): {_WHAT_TO_DO}")
+    found = _agreed(found, tracklets)
     n_rope = max(len(d.path) for _k, d, _o in found)
     # the rope's markers are the fragments of a chain of all of them; while every one of those fragments
     # lasts, every marker is seen: the frame there whose init window moves least is the stillest
@@ -354,6 +355,25 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
             f"(the rope was found in the take's motion at {len(found)} of {len(tries)} frames tried, all of it at "
             f"{complete}; these markers at frame {int(session.frame_numbers[k])}, confidence {det.confidence:.2f})")
     return frame_no, note, np.sort(points)
+
+
+def _agreed(found, tracklets):
+    """The frames tried see the same rope: a point of one frame's chain whose fragment lasts through other
+    frames where the rope was found too, but is in fewer than half of their chains, was taken there by mistake
+    (a hand or body marker beside an end at that moment): it is left out of that chain."""
+    sets = [(k, set(tracklets.point_tracklet[o0 + np.asarray(d.path)].tolist())) for k, d, o0 in found]
+    out = []
+    for (k, det, o0), (_k, _own) in zip(found, sets, strict=True):
+        keep = []
+        for i in det.path:
+            f = int(tracklets.point_tracklet[o0 + i])
+            others = [fs for kj, fs in sets if kj != k and tracklets.first[f] <= kj <= tracklets.last[f]]
+            if not others or 2 * sum(f in fs for fs in others) >= len(others):
+                keep.append(i)
+        if len(keep) >= MIN_MARKERS:
+            det.path = keep
+            out.append((k, det, o0))
+    return out or found
 
 
 def _still_init_frame(session, res, tries):
