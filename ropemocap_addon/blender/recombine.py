@@ -581,6 +581,7 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
         if holds and report is not None:
             report({'INFO'}, f"rope ends near a hand for most of the take: {armature[PROP_HOLDS]} "
                              "(Attach Rope Ends to Hands makes them follow)")
+    pose_sampling.release_evaluation(context.scene)  # what saving the file next needs is not the copies
     return alignment, attachments
 
 
