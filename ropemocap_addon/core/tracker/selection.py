@@ -224,12 +224,14 @@ def detect_rope(session, k0: int, res, tracklets=None) -> tuple[np.ndarray, str]
             return still, (_motion_note(det, frame_no) + f"; carried on to {len(still)} markers by the frame's "
                            f"shape ({still_note})")
         return found, _motion_note(det, frame_no)
-    if det is not None and det.shown:  # the motion judged the best chain's shape, and it is no rope
+    # not shown by the motion: the frame's shape alone, as strictly as before (the refusal says both), unless
+    # it takes points whose shape the motion showed to be a body's
+    idx, note = _detect_still(session, k0, res, all_idx, det)
+    if det is not None and det.shown and np.isin(idx, all_idx[det.path]).any():
         raise TrackError(f"automatic detection is unsure at frame {frame_no}: in the take's motion the best "
                          f"chain ({_names(session, all_idx[det.path])}) is not surely a rope: {det.why_not()} "
                          f"({_motion_note(det, frame_no)}): {_WHAT_TO_DO}")
-    # not shown by the motion: the frame's shape alone, as strictly as before (the refusal says both)
-    return _detect_still(session, k0, res, all_idx, det)
+    return idx, note
 
 
 def motion_detection(session, k0: int, tracklets=None):
@@ -304,13 +306,15 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
     res = resolve(params, session.fps, session.metres_per_unit, session.n_frames)
     win = res.init_window
     tries = np.unique(np.linspace(0, max(0, session.n_frames - win), AUTO_FRAME_TRIES).round().astype(int))
-    found, best_refusal = [], None
+    found, best_refusal, refuted = [], None, {}
     for k in tries.tolist():
         o0 = int(session.offsets[k])
         det = motion_detection(session, k, tracklets)
         if det is None:
             continue
         if det.confidence < AUTO_MOTION_MIN_CONFIDENCE or not det.moved:
+            if det.shown:
+                refuted[k] = o0 + np.asarray(det.path)
             worst = best_refusal[1] if best_refusal else None
             if worst is None or (det.shown, det.confidence) > (worst.shown, worst.confidence):
                 best_refusal = (k, det, o0)
@@ -319,8 +323,7 @@ def auto_init_frame(session, params=None) -> tuple[int, str, np.ndarray]:
     if not found:
         # only when the motion judged no chain's shape anywhere (nothing rope-like moves) does the frame's
         # shape alone decide
-        shown = best_refusal is not None and best_refusal[1].shown
-        still = None if shown else _still_init_frame(session, res, tries)
+        still = _still_init_frame(session, res, tries, refuted)
         if still is not None:
             return still
         if best_refusal is None:
@@ -376,9 +379,11 @@ def _agreed(found, tracklets):
     return out or found
 
 
-def _still_init_frame(session, res, tries):
+def _still_init_frame(session, res, tries, refuted):
     """No rope in the take's motion: the frames tried judged on their shape alone (the still detector, at
-    frames where nothing moves) -> (frame number, note, point indices) of the most confident, or None."""
+    frames where nothing moves) -> (frame number, note, point indices) of the most confident, or None.
+    A still chain that takes a point of refuted[k] (a chain whose shape the motion showed to be a body's at
+    frame index k) is no rope."""
     best = None
     for k in tries.tolist():
         o0, o1 = int(session.offsets[k]), int(session.offsets[k + 1])
@@ -387,6 +392,8 @@ def _still_init_frame(session, res, tries):
         try:
             idx, note, det = _still_chain(session, k, res, np.arange(o0, o1, dtype=np.int64), None)
         except TrackError:
+            continue
+        if k in refuted and np.isin(idx, refuted[k]).any():
             continue
         if best is None or det.confidence > best[0]:
             best = (det.confidence, k, idx, note)
