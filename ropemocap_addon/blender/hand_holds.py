@@ -88,18 +88,13 @@ def hold_end(context, end, armature, bone_name, frames, held=None, take=None):
     pb = armature.pose.bones[bone_name]
     tail = Matrix.Translation((0.0, pb.bone.length, 0.0))
     spaces, where = [], []
-    # the hand and the rope's end one after the other: the two evaluated at once would hold the
-    # skeleton's action and every rope trace's (a ten-minute take's: 220 MB) copied at the same time
-    with evaluating_only(scene, [armature]):
+    with evaluating_only(scene, [end, armature]):
         for frame in sampled:
             scene.frame_set(int(frame))
             # bone-parented children sit at the bone's tail: child world = arm @ pose @ T(0, length, 0) @ local
             spaces.append(np.array(armature.matrix_world @ pb.matrix @ tail))
-    with evaluating_only(scene, [end]):
-        for frame in sampled:
-            scene.frame_set(int(frame))
             where.append(np.array(end.matrix_world.translation))
-    scene.frame_set(frame_before)
+        scene.frame_set(frame_before)
     offset, distances = rigid.fixed_point(np.array(spaces), np.array(where))
     hold = bpy.data.objects.new(f"{end.name} {HOLD}", None)
     hold.empty_display_type = 'SPHERE'
