@@ -25,7 +25,6 @@ import csv
 import dataclasses
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -159,29 +158,27 @@ def auto_detect_seed(session, truth, kwargs: dict, first: int) -> dict:
 
 
 def run_all(seeds, kwargs: dict, label: str, per_case: int, jobs: int, auto: bool = False) -> list[SeedResult]:
-    """run_seed over `seeds`, `jobs` processes at a time; results in seed order."""
-    total = len(seeds)
-    if jobs <= 1:
-        results = []
-        for s in seeds:
-            results.append(run_seed(s, kwargs, label, per_case, auto))
-            _progress(len(results), total)
-        return results
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    """run_seed over `seeds`, `jobs` processes at a time; results in seed order. A progress bar on a terminal
+    (core/progress.py)."""
+    from .. import progress
 
-    # one take per task: takes are independent, and the simulation and the tracker are single-threaded numpy
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(run_seed, s, kwargs, label, per_case, auto): s for s in seeds}
-        done = {}
-        for fut in as_completed(futures):
-            done[futures[fut]] = fut.result()
-            _progress(len(done), total)
-    return [done[s] for s in seeds]
+    with progress.bar(total=len(seeds), desc="bench generalise", unit="take") as shown:
+        if jobs <= 1:
+            results = []
+            for s in seeds:
+                results.append(run_seed(s, kwargs, label, per_case, auto))
+                shown.update(1)
+            return results
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-
-def _progress(done: int, total: int) -> None:
-    if sys.stderr.isatty():
-        print(f"\r  {done}/{total} takes", end="" if done < total else "\n", file=sys.stderr, flush=True)
+        # one take per task: takes are independent, and the simulation and the tracker are single-threaded numpy
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = {pool.submit(run_seed, s, kwargs, label, per_case, auto): s for s in seeds}
+            done = {}
+            for fut in as_completed(futures):
+                done[futures[fut]] = fut.result()
+                shown.update(1, failed=sum(r.failed for r in done.values()))
+        return [done[s] for s in seeds]
 
 
 # --- the table ---------------------------------------------------------------------------------------------

@@ -71,13 +71,16 @@ def accuracy(session, truth, result) -> dict:
 
 
 def timed_track(session, truth, method: str, online: bool):
+    from .. import progress
     from ..tracker import RopeSelection, TrackParams, track
 
     sel = RopeSelection(kind="ids", names=truth.rope_names_at_idle)
-    w0, c0 = time.perf_counter(), time.process_time()
-    result = track(session, sel, int(session.frame_numbers[truth.idle_frame]), TrackParams(method=method,
-                                                                                            online=online))
-    return result, time.perf_counter() - w0, time.process_time() - c0
+    label = f"track {method}{' --online' if online else ''}"
+    with progress.bar(desc=label) as shown:  # a bar on a terminal only; its cost is in the times, as a user's
+        w0, c0 = time.perf_counter(), time.process_time()
+        result = track(session, sel, int(session.frame_numbers[truth.idle_frame]),
+                       TrackParams(method=method, online=online), progress=shown.fraction)
+        return result, time.perf_counter() - w0, time.process_time() - c0
 
 
 def cpd_fps(truth, n_frames: int, start: int) -> float | None:
