@@ -324,6 +324,8 @@ TAPING_TOL = 0.45
 LINK_SEEN_S = 0.25
 #: points that moved less than this (m) while seen together show no motion
 MOVED_M = 0.08
+#: ... or less than this many times the spread of their distance: they did not move together
+MOVES_WITH = 2.0
 #: at the frame a link's chord is at least this share of its rest spacing, and no chain marker is closer
 #: than this share of the spacing to an earlier one (the rope may bend and pile up, it never folds flat)
 FOLD_MIN = 0.35
@@ -428,7 +430,10 @@ def pair_motion(traj_m: np.ndarray, w0: int, fps: float) -> dict:
     step = np.sqrt(((traj - traj[w0][None]) ** 2).sum(axis=2))  # (W, P) each point's distance from the frame
     # each point's farthest from where it was at the frame, over the samples where the other is seen too
     pair_disp = np.where(n_ov > 0, np.nanmax(np.where(seen, step[:, :, None], -np.inf), axis=0), 0.0)
-    moved = np.minimum(pair_disp, pair_disp.T) >= MOVED_M
+    # ... and moved together: each farther than their rest spacing and than MOVES_WITH times the spread of
+    # their distance (held within one spacing says something only of points that travel farther than it;
+    # markers that each shift a little do not)
+    moved = np.minimum(pair_disp, pair_disp.T) >= np.maximum(np.maximum(MOVED_M, MOVES_WITH * change), ceiling)
     seen_long = n_ov >= max(3.0, LINK_SEEN_S * fps)
     seen_rigid = n_ov >= max(3.0, RIGID_SEEN_S * fps)
     rigid = (moved & seen_rigid & (ceiling <= CLUSTER_REACH_M)
