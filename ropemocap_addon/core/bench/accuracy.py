@@ -349,14 +349,23 @@ def run(args) -> int:
     t0 = time.perf_counter()
     jobs = max(1, min(int(args.jobs), len(paths)))
     work = [(p, lengths, markers_held, per_case, args.seed) for p in paths]
-    if jobs == 1:
-        results = [_run_path(*w) for w in work]
-    else:
-        # one session per process: sessions are independent and a tracker run is single-threaded numpy
-        from concurrent.futures import ProcessPoolExecutor
+    from .. import progress
 
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            results = list(pool.map(_run_path, *zip(*work, strict=True)))
+    with progress.bar(total=len(work), desc="bench accuracy", unit="session") as shown:  # on a terminal only
+        if jobs == 1:
+            results = []
+            for w in work:
+                results.append(_run_path(*w))
+                shown.update(1)
+        else:
+            # one session per process: sessions are independent and a tracker run is single-threaded numpy
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                results = []
+                for r in pool.map(_run_path, *zip(*work, strict=True)):
+                    results.append(r)
+                    shown.update(1)
     seconds = time.perf_counter() - t0
     failed = [r for r in results if isinstance(r, str)]
     if failed:
