@@ -441,7 +441,9 @@ class FragmentLabeller:
             frames = range(a, b + 1, step) if a > 0 or b == self.n_frames - 1 else range(b, a - 1, -step)
             tries = 0
             for k in frames:
-                if k in self.tried or tries >= REACQUIRE_TRIES:
+                if tries >= REACQUIRE_TRIES:
+                    break
+                if k in self.tried:
                     continue
                 tries += 1
                 self.tried.add(k)
@@ -478,10 +480,7 @@ class FragmentLabeller:
         # (n, m, 3) the fragments' points at up to 32 frames around k, NaN where one is not seen
         w = self.propose_frames
         fr = np.unique(np.linspace(max(0, k - w), min(self.n_frames - 1, k + w), 32).round().astype(np.int64))
-        alive = (fr[None, :] >= tl.first[cand][:, None]) & (fr[None, :] <= tl.last[cand][:, None])
-        rel = np.clip(fr[None, :] - tl.first[cand][:, None], 0, tl.length[cand][:, None] - 1)
-        pts = self.points[tl.order[tl.start[cand][:, None] + rel]].astype(np.float64)
-        pts[~alive] = np.nan
+        pts = tl.positions(self.points, cand, fr).transpose(1, 0, 2)
         d = np.sqrt(((pts[:, None] - pts[None, :]) ** 2).sum(axis=3))  # (n, n, m)
         longest = np.max(np.where(np.isnan(d), -np.inf, d), axis=2)  # (n, n); k itself is common
         at_k = pts[np.arange(n), np.searchsorted(fr, k)]  # (n, 3)

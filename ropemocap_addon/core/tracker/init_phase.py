@@ -4,6 +4,7 @@ drop unreliable traces, order the rest along the rope, record the rest spacing.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,19 +186,13 @@ def longest_chords(session, tracklets, init_points: np.ndarray, k0: int) -> np.n
     if len(frames) > CHORD_FRAMES:
         starts = np.linspace(lo, hi - 1, CHORD_FRAMES // 2).round().astype(np.int64)
         frames = np.union1d(np.concatenate((starts, starts + 1)), [k0])
-    first, last = tracklets.first[t][None, :], tracklets.last[t][None, :]
-    alive = (frames[:, None] >= first) & (frames[:, None] <= last)  # (n, R)
-    rel = np.clip(frames[:, None] - first, 0, tracklets.length[t][None, :] - 1)
-    pts = session.points[tracklets.order[tracklets.start[t][None, :] + rel]].astype(np.float64)  # (n, R, 3)
-    pts[~alive] = np.nan
+    pts = tracklets.positions(session.points, t, frames)  # (n, R, 3)
     d = np.sqrt(((pts[:, :, None, :] - pts[:, None, :, :]) ** 2).sum(axis=3))  # (n, R, R), NaN unseen
     # the noise: a robust sigma of the chord's change between consecutive frames (two noisy chords)
     step = np.where((np.diff(frames) == 1)[:, None, None], np.abs(np.diff(d, axis=0)), np.nan)
-    with np.errstate(all="ignore"):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # pairs never seen in consecutive frames
-            sigma = 1.4826 * np.nanmedian(step, axis=0) / np.sqrt(2.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # pairs never seen in consecutive frames: NaN
+        sigma = 1.4826 * np.nanmedian(step, axis=0) / np.sqrt(2.0)
     sigma = np.where(np.isfinite(sigma), sigma, 0.0)
     # the percentile as np.percentile computes it (state.refine_rest_spacing's estimator), interpolated
     # between the two nearest of the seen chords (the unseen sort first)

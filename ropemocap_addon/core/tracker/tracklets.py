@@ -53,6 +53,17 @@ class Tracklets:
     def n_tracklets(self) -> int:
         return len(self.start)
 
+    def positions(self, points: np.ndarray, tracklets: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """(n, m, 3) float64 the points of `tracklets` (m,) at frame indices `frames` (n,), NaN at the
+        frames where a tracklet is not alive. `points` (N, 3): the session's points."""
+        t = np.asarray(tracklets, dtype=np.int64)
+        frames = np.asarray(frames, dtype=np.int64)[:, None]
+        first, last = self.first[t][None, :], self.last[t][None, :]
+        rel = np.clip(frames - first, 0, self.length[t][None, :] - 1)
+        out = points[self.order[self.start[t][None, :] + rel]].astype(np.float64)
+        out[(frames < first) | (frames > last)] = np.nan
+        return out
+
 
 def frame_index_of_points(offsets: np.ndarray) -> np.ndarray:
     """(F+1,) offsets -> (N,) int32 frame index per point (int32 halves the memory of a long take)."""
