@@ -112,7 +112,7 @@ def test_a_worker_killed_mid_take(takes, tmp_path):
                               stderr=subprocess.PIPE, text=True, env=env())
     kills = {"t1": 1, "t2": 2}
     killed: dict[str, list[int]] = {"t1": [], "t2": []}
-    children_died = []
+    victims = []  # the take processes whose worker was killed
     deadline = time.monotonic() + 180
     while client.poll() is None and any(len(killed[t]) < n for t, n in kills.items()):
         assert time.monotonic() < deadline, "the takes to kill never ran"
@@ -125,12 +125,17 @@ def test_a_worker_killed_mid_take(takes, tmp_path):
                 worker = child.parent()
                 os.kill(worker.pid, signal.SIGKILL)
                 killed[stem].append(child.pid)
-                try:
-                    child.wait(timeout=10)  # the take's process dies with its worker
-                    children_died.append(child.pid)
-                except Exception:  # noqa: BLE001 - counted below
-                    pass
+                victims.append(child)
+        # (no waiting here: while this loop waited for one victim, a short retried take could run to its
+        # end before it was seen, and the kill the test needs never came)
         time.sleep(0.05)
+    children_died = []
+    for child in victims:
+        try:
+            child.wait(timeout=10)  # the take's process dies with its worker
+            children_died.append(child.pid)
+        except Exception:  # noqa: BLE001 - counted below
+            pass
     stdout, stderr = client.communicate(timeout=240)
     assert [len(killed[t]) for t in ("t1", "t2")] == [1, 2], stdout + stderr
     assert len(children_died) == 3  # no take process outlived its worker
