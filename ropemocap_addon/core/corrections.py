@@ -22,7 +22,7 @@ traces are the tracker's trace numbers (0 = the higher rope end at the init fram
 forced onto its trace (any other trace that had that point loses it, and the point the trace had there is
 let go to the character), a not-observed sample loses its point (to noise: a ghost taken as rope), a point
 taken off the rope goes back to the character; then the corrected traces' samples that are now missing
-are re-estimated by the tracker's own gap repair (:func:`..tracker.gap_repair.repair_gaps`, from both
+are re-estimated by the tracker's own gap repair (:func:`..tracker.offline.gap_repair.repair_gaps`, from both
 sides, whatever the method; the samples of the traces no correction touched keep their positions).
 
 The JSON file (:func:`dumps` / :func:`load`)::
@@ -419,10 +419,10 @@ def _to_character(session, point_track: np.ndarray, let_go: np.ndarray) -> None:
 def repair_touched(session, result: TrackResult, touched: np.ndarray) -> None:
     """Re-estimate, in place, the invented samples of the traces `touched` (R,) bool with the tracker's gap
     repair; the other traces' samples are kept as they are."""
-    from .tracker.gap_repair import repair_gaps
-    from .tracker.hand_fill import HAND_REACH_M, CharacterPoints
+    from .tracker.offline.gap_repair import repair_gaps
+    from .tracker.offline.hand_fill import HAND_REACH_M, CharacterPoints
+    from .tracker.offline.rope_dynamics import RopeDynamics
     from .tracker.pipeline import lowest_rope_height
-    from .tracker.rope_dynamics import RopeDynamics
     from .tracker.state import RopeArrays
 
     f, r = result.rope_status.shape

@@ -4,9 +4,9 @@ the right one, observed samples untouched, and a physical take where the repair 
 import numpy as np
 import pytest
 
-from ropemocap_addon.core.tracker import fillers
-from ropemocap_addon.core.tracker import gap_repair as gr
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
+from ropemocap_addon.core.tracker.offline import fillers
+from ropemocap_addon.core.tracker.offline import gap_repair as gr
 from ropemocap_addon.core.tracker.state import RopeArrays
 
 

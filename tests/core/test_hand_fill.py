@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from ropemocap_addon.core.tracker import gap_repair as gr
-from ropemocap_addon.core.tracker import hand_fill
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
-from ropemocap_addon.core.tracker.hand_fill import CharacterPoints
+from ropemocap_addon.core.tracker.offline import gap_repair as gr
+from ropemocap_addon.core.tracker.offline import hand_fill
+from ropemocap_addon.core.tracker.offline.hand_fill import CharacterPoints
 from ropemocap_addon.core.tracker.state import RopeArrays
 
 FPS = 120.0

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from ropemocap_addon.core.tracker import fillers, rope_dynamics
-from ropemocap_addon.core.tracker import gap_repair as gr
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
-from ropemocap_addon.core.tracker.rope_dynamics import RopeDynamics
+from ropemocap_addon.core.tracker.offline import fillers, rope_dynamics
+from ropemocap_addon.core.tracker.offline import gap_repair as gr
+from ropemocap_addon.core.tracker.offline.rope_dynamics import RopeDynamics
 from ropemocap_addon.core.tracker.state import RopeArrays
 
 FPS = 120.0

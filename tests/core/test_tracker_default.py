@@ -12,7 +12,7 @@ from ropemocap_addon.core.session import Session
 from ropemocap_addon.core.tracker import Cancelled, RopeSelection, TrackError, TrackParams, track
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED
 from ropemocap_addon.core.tracker.chain import chain_order
-from ropemocap_addon.core.tracker.frame_geometry import FrameGeometry
+from ropemocap_addon.core.tracker.online.frame_geometry import FrameGeometry
 
 SPACING = 0.1
 
@@ -429,7 +429,7 @@ def _bare_pass(points, n_traces=10):
     """A DefaultPass with only what its assignment step reads: points (N, 3) m, 0.1 m rest spacing."""
     from types import SimpleNamespace
 
-    from ropemocap_addon.core.tracker.default import DefaultPass
+    from ropemocap_addon.core.tracker.online.tracking import DefaultPass
 
     pas = DefaultPass.__new__(DefaultPass)
     pas.points = np.asarray(points, dtype=np.float32)
@@ -551,7 +551,7 @@ def test_a_long_lost_trace_is_predicted_beside_its_neighbours():
     the neighbours riding now, it lies within a spacing of the marker."""
     from types import SimpleNamespace
 
-    from ropemocap_addon.core.tracker.default import DefaultPass
+    from ropemocap_addon.core.tracker.online.tracking import DefaultPass
     from ropemocap_addon.core.tracker.state import RopeArrays
 
     n_frames = 40

@@ -9,7 +9,7 @@ from ropemocap_addon.core.session import Session
 from ropemocap_addon.core.tracker.api import INVENTED, OBSERVED, TrackParams
 from ropemocap_addon.core.tracker.params import resolve
 from ropemocap_addon.core.tracker.state import RopeArrays
-from ropemocap_addon.core.tracker.thesis import (
+from ropemocap_addon.core.tracker.thesis.tracking import (
     ThesisTracker,
     beta_from_arc,
     closest_within,

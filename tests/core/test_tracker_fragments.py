@@ -7,7 +7,7 @@ from test_tracker_default import SPACING, check_labels, rope_names, rope_take, s
 
 from ropemocap_addon.core.tracker import RopeSelection, TrackParams, track
 from ropemocap_addon.core.tracker.api import OBSERVED
-from ropemocap_addon.core.tracker.fragment_labelling import FragmentLabeller
+from ropemocap_addon.core.tracker.offline.fragment_labelling import FragmentLabeller
 from ropemocap_addon.core.tracker.params import resolve
 from ropemocap_addon.core.tracker.tracklets import build
 

@@ -21,7 +21,7 @@ hidden stretch when the gap opens at frame a (the last seen frame):
   markers (noise-free) at a-2 .. a, the rope between them a Catmull-Rom curve
   through them; run forward from a, or also backward from b (the first seen frame
   after the gap) and blended linearly over the gap, as the tracker's physics
-  filler does (tracker/rope_dynamics.py).
+  filler does (tracker/offline/rope_dynamics.py).
 - ``captured markers, both ends``: the same, from the capture's own samples of
   the markers at a-2 .. a and b .. b+2 (with its jitter; a marker the capture
   does not see alone there is taken from the truth).

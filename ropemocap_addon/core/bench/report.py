@@ -204,7 +204,7 @@ def markdown(results, methods, lengths, markers_held, ours, command, per_case) -
         "not lost.",
         "",
         "Caveat: on gaps of 24 frames or more the default offline tracker may fill by simulating the rope "
-        "(a position-based chain under gravity above the floor, core/tracker/rope_dynamics.py); the sample "
+        "(a position-based chain under gravity above the floor, core/tracker/offline/rope_dynamics.py); the sample "
         "sessions' rope is simulated too (XPBD, other particle count, bending, drag and friction). A filler of "
         "the same model family as the data has an edge here that a real rope may not give it; it gets weight "
         "only where the take's own observed samples say it predicts them (the gap repair's self-validation), "

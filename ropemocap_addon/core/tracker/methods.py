@@ -1,11 +1,11 @@
 """The tracking methods as objects: what each does at init and while tracking, and which offline stages
 follow it. The pipeline asks :func:`method_for` and never branches on a method's name.
 
-* :data:`THESIS` -- Porter (2012) chapter 3 as written (:mod:`.thesis`): its own init (traces with too
+* :data:`THESIS` -- Porter (2012) chapter 3 as written (:mod:`.thesis.tracking`): its own init (traces with too
   many temporary markers in the window are dropped), online, nothing offline.
-* :data:`CAUSAL` -- the default online method (:mod:`.default`): every selected point kept, each frame
+* :data:`CAUSAL` -- the default online method (:mod:`.online.tracking`): every selected point kept, each frame
   decided from the past only (what a live preview needs).
-* :data:`FRAGMENTS` -- the default offline method (:mod:`.fragment_labelling`): every selected point kept,
+* :data:`FRAGMENTS` -- the default offline method (:mod:`.offline.fragment_labelling`): every selected point kept,
   whole fragments labelled the surest first, then the body markers the rope rode let go and the gaps
   repaired from both sides.
 """
@@ -17,12 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .default import track_default
 from .errors import Cancelled
-from .fragment_labelling import label_fragments
 from .init_phase import init_from_selection, initialise
+from .offline.fragment_labelling import label_fragments
+from .online.tracking import track_default
 from .state import refine_rest_spacing
-from .thesis import track_thesis
+from .thesis.tracking import track_thesis
 
 
 @dataclass(frozen=True)

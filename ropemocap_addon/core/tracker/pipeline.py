@@ -10,12 +10,12 @@ import numpy as np
 from .api import OBSERVED, RopeSelection, TrackParams, TrackResult
 from .character import link_character, rope_claims_on_character
 from .errors import Cancelled
-from .gap_repair import repair_gaps
-from .hand_fill import HAND_REACH_M, CharacterPoints
 from .init_phase import order_from_motion
 from .methods import method_for
+from .offline.gap_repair import repair_gaps
+from .offline.hand_fill import HAND_REACH_M, CharacterPoints
+from .offline.rope_dynamics import RopeDynamics
 from .params import resolve
-from .rope_dynamics import RopeDynamics
 from .selection import init_frame_index, select_points
 from .state import RopeArrays, refine_rest_spacing
 from .tracklets import build as build_tracklets

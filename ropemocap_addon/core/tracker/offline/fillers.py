@@ -32,7 +32,7 @@ import functools
 
 import numpy as np
 
-from .geometry import chain_frames_masked
+from ..geometry import chain_frames_masked
 
 
 def gap_fraction(kk, a, b):
@@ -311,7 +311,7 @@ def spline(pos, obs, kk, jj, a, b, context: int = SPLINE_CONTEXT, donor_l=None, 
 def local_frame(pos, obs, kk, jj, a, b, left, right):
     """(M, 3) pattern fill in the moving frame of the donors: j's coordinates in the orthonormal frame
     of three markers (the left and right donors and the next trace beyond one of them, see
-    :func:`geometry.chain_frames_masked`) are blended linearly from a to b and carried by the frame.
+    :func:`..geometry.chain_frames_masked`) are blended linearly from a to b and carried by the frame.
     Exact when j moves rigidly (rotation included) with its neighbours, e.g. a rope swinging round
     like a skipping rope. NaN rows where a donor is missing or the three are in a line."""
     n_frames, r = obs.shape

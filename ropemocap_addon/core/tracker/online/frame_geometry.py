@@ -1,4 +1,4 @@
-"""What the online default method (:mod:`.default`) knows about its free traces at some frames of a block.
+"""What the online default method (:mod:`.tracking`) knows about its free traces at some frames of a block.
 
 A *free* trace rides no tracklet at these frames (its marker is hidden, or it let go of a wrong one); the
 *riding* traces around it are seen. Fr = free traces (in rope order, ascending trace index), n = frames
@@ -15,7 +15,7 @@ import numpy as np
 @dataclass
 class FrameGeometry:
     """The free traces' predictions and their nearest riding neighbours, from
-    :meth:`.default.DefaultPass._predict_rows`; read by the gates, the one-to-one assignment and the
+    :meth:`.tracking.DefaultPass._predict_rows`; read by the gates, the one-to-one assignment and the
     invented positions."""
 
     #: (n, Fr, 3) float64, each free trace's predicted position (motion blended with the rope's structure;

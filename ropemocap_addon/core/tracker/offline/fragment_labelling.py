@@ -1,6 +1,6 @@
 """The default offline association: whole fragments labelled, the surest first, so that the rope stays a rope.
 
-The capture's fragments (tracklets, :mod:`.tracklets`) are the unit of decision: a fragment is one
+The capture's fragments (tracklets, :mod:`..tracklets`) are the unit of decision: a fragment is one
 marker for its whole life, so it goes to one rope trace, or to none, as a whole.
 
 The labelling grows from the user's selection (each selected point's fragment is its trace's) by
@@ -37,8 +37,8 @@ import heapq
 
 import numpy as np
 
-from .params import ROPE_ACCEL_MAX, ROPE_SPEED_MAX
-from .state import RopeArrays
+from ..params import ROPE_ACCEL_MAX, ROPE_SPEED_MAX
+from ..state import RopeArrays
 
 #: share of a fragment's frames that may break the rope's reach (merges, noise); none below 1 / this
 VIOLATION_SHARE = 0.02

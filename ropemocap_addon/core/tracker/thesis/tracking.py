@@ -53,10 +53,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .api import OBSERVED
-from .assign import greedy_assign
-from .errors import Cancelled
-from .state import RopeArrays
+from ..api import OBSERVED
+from ..assign import greedy_assign
+from ..errors import Cancelled
+from ..state import RopeArrays
 
 #: choice 6: N is used when the consecutive temporary markers are over this
 N_THRESHOLD = 1

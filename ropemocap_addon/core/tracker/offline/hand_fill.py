@@ -5,7 +5,7 @@ markers (wrist, hand) are in the capture as character points. Rope fillers see
 only the rope, and at an end only from one side; this one borrows the hand.
 
 For each gap a..b of an end trace, the character trajectories (see
-:mod:`.character`) seen within ``reach`` of the rope end at both a and b and at
+:mod:`..character`) seen within ``reach`` of the rope end at both a and b and at
 every frame between are the donor candidates, the MAX_DONORS nearest at a. Of
 their triples, the one whose shape and distances to the rope end change least
 between a and b (a hand is rigid, a forearm and a hand are not) is the hand.
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import carry_with_frame
+from ..geometry import carry_with_frame
 
 #: how far (m) from a rope end the markers of the hand holding it may be: a jump rope's handle is
 #: 12 cm long and its first marker half a spacing down the rope
@@ -56,7 +56,7 @@ class CharacterPoints:
 
     points: (N, 3) float32 session points; offsets: (F + 1,) int64 frame k's points are
     points[offsets[k]:offsets[k + 1]]; point_track: (N,) int32 character trajectory id (>= 0), -1
-    noise, -2 rope (:func:`.character.link_character`); reach: file units, how far from a rope end
+    noise, -2 rope (:func:`..character.link_character`); reach: file units, how far from a rope end
     the markers of the hand holding it can be.
     """
 

@@ -1,7 +1,7 @@
 """The default online method (``--online``): one-to-one, tracklet-riding, causal, forward from the init frame.
 
 Every frame is decided from the past only (what a live preview needs). The offline default is
-:mod:`.fragment_labelling`; the rules below are the online method's, listed so that each can be replaced
+:mod:`..offline.fragment_labelling`; the rules below are the online method's, listed so that each can be replaced
 by a causal form of that one objective (docs/tracker.md). How the pass works:
 
 * Every trace *rides* a tracklet (a fragment the capture software, or our own
@@ -70,12 +70,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .api import INVENTED, OBSERVED
-from .assign import best_assign
-from .errors import Cancelled
+from ..api import INVENTED, OBSERVED
+from ..assign import best_assign
+from ..errors import Cancelled
+from ..geometry import carry_with_frame
+from ..state import RopeArrays
 from .frame_geometry import FrameGeometry
-from .geometry import carry_with_frame
-from .state import RopeArrays
 
 #: frames handled at once while some trace is free (bounds the candidate arrays)
 BLOCK_FRAMES = 128
@@ -529,7 +529,7 @@ class DefaultPass:
         """(Fr,) candidate column per free trace (-1 none) from the gated (Fr, P) cost (+inf = not allowed),
         with geom the free traces' geometry at this one frame (:meth:`_predict_rows`).
 
-        The most traces possible get a point, at least total cost (:func:`.assign.best_assign`), and the
+        The most traces possible get a point, at least total cost (:func:`..assign.best_assign`), and the
         new claims keep the rope's structure among themselves: two traces claiming points in one frame with
         no riding trace between them (the gates checked each only against riding ones) may not be further
         apart than the rope between them. Of a pair that is, the dearer claim is forbidden and the

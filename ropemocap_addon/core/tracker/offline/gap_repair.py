@@ -66,11 +66,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..api import OBSERVED
+from ..state import RopeArrays
 from . import fillers, hand_fill, rope_dynamics
-from .api import OBSERVED
 from .hand_fill import CharacterPoints
 from .rope_dynamics import RopeDynamics
-from .state import RopeArrays
 
 #: candidate fillers, in the order of :func:`candidates`' first axis
 CANDIDATES = ("linear", "hermite", "pattern_left", "pattern_right", "pattern_both", "neighbours", "spline",
