@@ -35,6 +35,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ..core import progress
 from ..core.commands import track
 from ..core.errors import CommandError
@@ -200,13 +202,14 @@ def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
 
     skeleton = Path(args.skeleton) if args.skeleton else None
     if skeleton is not None:
-        markers, names = _character_markers(take, session, result, options)
         rope_paths = _rope_end_paths(session, result, options)
         try:
+            # the character paths made inside recombine_take, held by it alone (let go after naming)
             alignment, attachments = recombine.recombine_take(
                 context, take, skeleton, start_frame=args.skeleton_start, scale=args.skeleton_scale,
                 up_axis=args.skeleton_up, attach=not args.no_attach, hand_radius_m=args.hand_radius,
-                markers=markers, marker_names=names, rope_paths=rope_paths, report=report)
+                character_markers=lambda: _character_markers(take, session, result, options),
+                rope_paths=rope_paths, stored=(session, options), report=report)
         except recombine.SkeletonError as exc:
             raise BuildFailed(str(exc)) from None
         summary.residual_mm = round(alignment.residual_m * 1000.0, 2)
@@ -215,12 +218,17 @@ def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
     out_blend = Path(out_blend).resolve()
     out_blend.parent.mkdir(parents=True, exist_ok=True)
     context.scene.frame_current = context.scene.frame_start  # (no frame_set: nothing needs evaluating to save)
+    # The tracking's arrays live in the take now (stored result, empties): let them go before saving, as
+    # bpy.ops evaluates the view layer first (a copy of every action: 240 MB for a ten-minute take).
+    first_frame_number = int(session.frame_numbers[0])
+    job.progress = job_progress  # (the lambda above: a reference cycle through the job)
+    del job, result, session
+    _release_memory()
     bpy.ops.wm.save_as_mainfile(filepath=str(out_blend), check_existing=False)
     summary.blend = str(out_blend)
     if args.preview:
         if getattr(args, "preview_at", None):
-            first = int(session.frame_numbers[0])
-            frames = [int(options["start_frame"]) + f - first for f in args.preview_at]
+            frames = [int(options["start_frame"]) + f - first_frame_number for f in args.preview_at]
         else:
             frames = render.pick_frames(context.scene.frame_start, context.scene.frame_end, args.preview_frames)
         try:
@@ -233,19 +241,57 @@ def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
     return summary
 
 
+def _release_memory():
+    """Collect Python's garbage and give the C heap's free pages back to the system."""
+    import gc
+
+    from .long_bvh import give_back_freed_memory
+
+    gc.collect()
+    give_back_freed_memory()
+
+
 def _print_report(level, message):
     kind = next(iter(level)) if level else "INFO"
     print(f"{kind.lower()}: {message}", flush=True)
 
 
-def _character_markers(take, session, result, options):
-    """(G, C, 3) character paths on the take's grid in Blender metres, and their empties' names."""
-    from ..core.commands.export import character_dense
-    from . import build_character, recombine
+#: frames of the character set made at once by :func:`_character_markers`
+CHARACTER_STRETCH = 4096
 
-    dense = character_dense(session, result)  # (F, C, 3) float32 file units
-    names = [build_character.character_name(take.name, c) for c in range(dense.shape[1])]
-    return recombine.blender_on_grid(session.frame_numbers, dense, options, overwrite=True), names  # float32
+
+def _character_markers(take, session, result, options):
+    """(G, C, 3) float32 character paths on the take's grid in Blender metres (NaN where absent, and on
+    missing frame numbers), and their empties' names.
+
+    Made a stretch of frames at a time (export.character_dense of each stretch): over a whole
+    ten-minute take, character_dense's index arrays (~50 bytes a point) come to 180 MB at once beside
+    the 240 MB it returns, and converting its (F, C, 3) to Blender's axes made another copy.
+    """
+    from types import SimpleNamespace
+
+    from ..core.commands.export import character_dense
+    from ..core.session import Session
+    from . import build_character
+    from .import_session import to_blender
+
+    point_track = np.asarray(result.point_track)
+    if point_track.shape != (session.n_points,):
+        character_dense(session, result)  # raises its message: the tracking is not of this session
+    n_traj = int(point_track.max()) + 1 if point_track.size and point_track.max() >= 0 else 0
+    rows = session.frame_numbers - session.frame_numbers[0]  # (F,) row of each frame on the grid
+    out = np.full((int(rows[-1]) + 1, n_traj, 3), np.nan, dtype=np.float32)
+    for k0 in range(0, session.n_frames, CHARACTER_STRETCH):
+        k1 = min(k0 + CHARACTER_STRETCH, session.n_frames)
+        a, b = int(session.offsets[k0]), int(session.offsets[k1])
+        stretch = Session(points=session.points[a:b], offsets=session.offsets[k0:k1 + 1] - a,
+                          frame_numbers=session.frame_numbers[k0:k1], fps=session.fps, units=session.units,
+                          up_axis=session.up_axis)
+        # character_dense reads only the result's point_track; (k1 - k0, C' <= C, 3) float32 file units
+        dense = character_dense(stretch, SimpleNamespace(point_track=point_track[a:b]))
+        out[rows[k0:k1], :dense.shape[1]] = to_blender(dense, options)
+    names = [build_character.character_name(take.name, c) for c in range(n_traj)]
+    return out, names
 
 
 def _rope_end_paths(session, result, options):

@@ -27,6 +27,8 @@ MAX_RESIDUAL_M = 0.02
 FRAMES_PER_MARKER = 40
 #: a trajectory seen on fewer frames than this keeps its number (a handful of frames fits any bone)
 MIN_FRAMES = 12
+#: frames whose presence is read at once (a ten-minute take's whole (G, C, 3) NaN mask is 60 MB)
+SEEN_BLOCK = 4096
 PROP_BONE = "ropemocap_bone"
 PROP_RESIDUAL = "ropemocap_residual_m"
 
@@ -48,7 +50,9 @@ def name_after_bones(context, take, armature, markers, frames, max_residual_m: f
     """
     markers = np.asarray(markers)  # float32 or float64, not copied (a long take's are hundreds of MB)
     frames = np.asarray(frames)
-    seen = np.isfinite(markers).all(axis=2)  # (G, C)
+    seen = np.empty(markers.shape[:2], dtype=bool)  # (G, C), a block of frames at a time: no (G, C, 3) mask
+    for lo in range(0, len(markers), SEEN_BLOCK):
+        seen[lo:lo + SEEN_BLOCK] = np.isfinite(markers[lo:lo + SEEN_BLOCK]).all(axis=2)
     picks = []  # per trajectory: up to FRAMES_PER_MARKER of its frames, spread over them
     for c in range(markers.shape[1]):
         where = np.flatnonzero(seen[:, c])

@@ -384,33 +384,6 @@ def on_grid(frame_numbers, values) -> np.ndarray:
     return out
 
 
-#: frames converted at once by :func:`blender_on_grid`
-GRID_BLOCK = 4096
-
-
-def blender_on_grid(frame_numbers, points, options: dict, overwrite: bool = False) -> np.ndarray:
-    """(F, ..., 3) a take's points in file units and axes -> (G, ..., 3) float32 Blender metres on the
-    take's contiguous grid (NaN on missing frame numbers), `options` the take's stored import options.
-
-    A ten-minute take's character set is (72,000, 300, 3): 260 MB in float32, and a whole-array float64
-    conversion makes four times that at once. So the frames go a block at a time; with `overwrite`, a
-    float32 `points` on a grid without missing frames is converted in place and returned.
-    """
-    from .import_session import to_blender
-
-    frame_numbers = np.asarray(frame_numbers, dtype=np.int64)
-    points = np.asarray(points)
-    rows = frame_numbers - frame_numbers[0]
-    n_grid = int(rows[-1]) + 1
-    if overwrite and points.dtype == np.float32 and n_grid == len(points):
-        out = points
-    else:
-        out = np.full((n_grid,) + points.shape[1:], np.nan, dtype=np.float32)
-    for lo in range(0, len(points), GRID_BLOCK):
-        out[rows[lo:lo + GRID_BLOCK]] = to_blender(points[lo:lo + GRID_BLOCK], options)
-    return out
-
-
 def character_markers_from_scene(context, take):
     """(G, C, 3) character marker paths on the take's grid (sampled from its empties), in trajectory
     order, and their names."""
@@ -503,8 +476,8 @@ def _attach(context, take, armature, frames, fps, *, radius_m, rope_paths=None, 
 
 
 def recombine_take(context, take, skeleton_path, *, start_frame: float | None = None, scale: float | None = None,
-                   up_axis: str = "Y", attach: bool = True, hand_radius_m: float | None = None, markers=None,
-                   marker_names=None, rope_paths=None, report=None):
+                   up_axis: str = "Y", attach: bool = True, hand_radius_m: float | None = None,
+                   character_markers=None, rope_paths=None, stored=None, report=None):
     """Import `skeleton_path` beside `take`, align it and (optionally) attach the rope ends to its hands.
 
     start_frame: the capture's file frame number where the skeleton's frame 0
@@ -513,9 +486,16 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     compared with the character markers, see :func:`guess_bvh_scale`; an FBX
     states its unit, only the take's extra import scale is applied). up_axis:
     the skeleton file's up axis ("Y" for BVH/FBX by convention, or "Z").
-    markers/marker_names: (G, M, 3) character paths on the take's grid in
-    Blender metres (default: sampled from the take's character empties);
+    character_markers: a function of no arguments returning (markers, names):
+    (G, M, 3) character paths on the take's grid in Blender metres and their
+    names (default: sampled from the take's character empties). It is called
+    once, here, so the paths (a ten-minute take's: 240 MB) are held by nothing
+    else and let go once the markers are named, before the rope ends are
+    attached (the depsgraph copies the rope's actions then) and before a
+    caller saves the file.
     rope_paths: (G, 2, 3) the rope ends on that grid (default: sampled).
+    stored: (session, options) of the take as session_store.load gives them,
+    when the caller has them (default: loaded here, a copy of the take's points).
     hand_radius_m: how near a hand a held end stays (None: from the rope, see
     :func:`find_rope_holds`).
     The character empties are then named after the bones they ride
@@ -523,10 +503,12 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     """
     from . import session_store
 
-    session, options = session_store.load(take)
+    session, options = session_store.load(take) if stored is None else stored
     first_frame = int(options["start_frame"])
-    if markers is None:
+    if character_markers is None:
         markers, marker_names = character_markers_from_scene(context, take)
+    else:
+        markers, marker_names = character_markers()
     axes = {"Y": ("-Z", "Y"), "Z": ("Y", "Z")}
     if up_axis not in axes:
         raise SkeletonError(f"the skeleton's up axis must be Y or Z, not {up_axis!r}")
@@ -565,8 +547,10 @@ def recombine_take(context, take, skeleton_path, *, start_frame: float | None = 
     # past its keys a skeleton stands still: no evidence there (frames are sorted: a slice, no copy)
     solved = slice(int(np.searchsorted(frames, first)), int(np.searchsorted(frames, last, side="right")))
     named = name_markers.name_after_bones(context, take, armature, np.asarray(markers)[solved], frames[solved])
+    n_markers = np.asarray(markers).shape[1]
+    del markers  # the last use: not held while the rope ends are attached (see the docstring)
     if report is not None:
-        report({'INFO'}, f"{len(named)} of {np.asarray(markers).shape[1]} character markers named after the bone "
+        report({'INFO'}, f"{len(named)} of {n_markers} character markers named after the bone "
                          f"they ride (within {name_markers.MAX_RESIDUAL_M * 100:g} cm)")
     if attach:
         attachments = _attach(context, take, armature, frames, session.fps, radius_m=hand_radius_m,

@@ -211,3 +211,43 @@ def test_build_synthetic_sample_with_its_skeleton(tmp_path):
     assert 0.02 < arm["ropemocap_residual_m"] < 0.045  # skin markers 2.8-4.0 cm off the joint centres
     assert any(ob.get("ropemocap_role") == "rope_curve" for ob in bpy.data.objects)
     bpy.ops.wm.read_homefile(use_empty=True)
+
+
+def test_character_paths_made_a_stretch_at_a_time_equal_the_whole_take_at_once(monkeypatch):
+    """batch._character_markers builds the (G, C, 3) character paths a few thousand frames at a time (a
+    ten-minute take's index arrays at once cost 180 MB): stretch boundaries, a trajectory that starts in
+    a later stretch and missing frame numbers must give what one stretch gives."""
+    from types import SimpleNamespace
+
+    from ropemocap_addon.blender import batch
+    from ropemocap_addon.blender.import_session import to_blender
+    from ropemocap_addon.core.commands.export import character_dense
+    from ropemocap_addon.core.session import Session
+
+    rng = np.random.default_rng(5)
+    counts = rng.integers(0, 6, size=40)  # (F,) points per frame, some frames empty
+    offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    n = int(offsets[-1])
+    frame_numbers = np.concatenate((np.arange(10, 30), np.arange(35, 55)))  # five frame numbers missing
+    session = Session(points=rng.normal(0, 100, (n, 3)).astype(np.float32), offsets=offsets,
+                      frame_numbers=frame_numbers, fps=120.0, units="mm", up_axis="Y")
+    frame_of = np.repeat(np.arange(40), counts)
+    # trajectory = slot within the frame, -2 (rope) and -1 (noise) mixed in; trajectory 7 only after frame 25
+    point_track = (np.arange(n) - offsets[frame_of]).astype(np.int32)
+    point_track[rng.random(n) < 0.2] = -2
+    point_track[rng.random(n) < 0.1] = -1
+    point_track[(frame_of > 25) & (point_track == 0)] = 7
+    result = SimpleNamespace(point_track=point_track)
+    options = {"units": "mm", "up_axis": "Y", "scale": 1.0}
+    take = SimpleNamespace(name="T")
+
+    whole, names = batch._character_markers(take, session, result, options)
+    monkeypatch.setattr(batch, "CHARACTER_STRETCH", 7)
+    stretched, names_stretched = batch._character_markers(take, session, result, options)
+
+    expected = np.full((45, 8, 3), np.nan, dtype=np.float32)  # the grid: frame numbers 10 .. 54
+    expected[frame_numbers - 10] = to_blender(character_dense(session, result), options)
+    assert whole.shape == stretched.shape == (45, 8, 3)
+    np.testing.assert_array_equal(stretched, expected)
+    np.testing.assert_array_equal(whole, expected)
+    assert names == names_stretched == [f"T Character {c:03d}" for c in range(1, 9)]
