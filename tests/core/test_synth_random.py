@@ -147,3 +147,12 @@ def test_synth_random_cli_writes_the_take_and_refuses_the_drawn_settings(tmp_pat
     assert (tmp_path / "r.bvh").is_file()
     assert main(["synth", "random", str(out), "--fps", "120"]) != 0
     assert "--fps" in capsys.readouterr().err
+
+
+def test_two_hands_are_never_drawn_farther_apart_than_the_rope_reaches():
+    # seed 57 drew a lift with its hands 0.69 m apart on a 0.53 m rope: its scene could not be built
+    plans = [rt.draw_plan(s) for s in range(300)]
+    apart = [p for p in plans if len(p.hands) == 2 and "apart_m" in p.motion]
+    assert len(apart) > 20
+    assert all(p.motion["apart_m"] <= 0.8 * p.rope.length_m + 1e-12 for p in apart)
+    rt.build_scene(rt.draw_plan(57))  # raised "the rope is shorter than the distance between the hands"

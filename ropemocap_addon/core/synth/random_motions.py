@@ -222,7 +222,9 @@ def build_drag(t, fps, plan):
 
 def draw_lift(rng, length_m):
     return {"low_m": float(rng.uniform(0.45, 0.7)), "high_m": float(rng.uniform(1.4, 1.95)),
-            "lift_s": float(rng.uniform(0.6, 1.5)), "apart_m": float(rng.uniform(0.25, 0.7)),
+            # hands never farther apart than the rope reaches (as draw_still); clamped, not redrawn, so
+            # the draw consumes the same numbers and the other takes stay as they were
+            "lift_s": float(rng.uniform(0.6, 1.5)), "apart_m": float(min(rng.uniform(0.25, 0.7), 0.8 * length_m)),
             "shake_m": float(rng.uniform(0.0, 0.08)), "shake_hz": float(rng.uniform(1.0, 3.0))}
 
 
