@@ -416,13 +416,14 @@ def test_a_point_goes_to_the_trace_seen_more_recently_that_predicts_it_nearer():
     np.testing.assert_array_equal(r.rope_status == OBSERVED, vis)
 
 
-# --- the online rules no take shows yet ---------------------------------------------------------------
+# --- the online rules no take of this file shows ------------------------------------------------------
 # Five rules of the online matching (a free neighbour's marker, a neighbour's fresh prediction, a waiting
 # trace between riding or claiming neighbours, a long-lost trace pulled between its neighbours): with any
 # one of them off, none of 2,100 hand-made takes of this file's fixtures (occlusions, flickers, swings up
 # to 7 m/s) whose labels were all right got a wrong one, nor did the six sample sessions (issue 15, item 5).
-# Until a take shows what each is for (or the rule goes), they are pinned on the step itself: a
-# DefaultPass with only the fields that step reads.
+# Off, each makes a table worse (random takes or the external sessions, docs/tracker.md "Default online"),
+# so each stays; the takes that show it are not ours to copy here, so they are pinned on the step itself:
+# a DefaultPass with only the fields that step reads.
 
 
 def _bare_pass(points, n_traces=10):
