@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import os
 import subprocess
@@ -208,7 +209,7 @@ def build_take(session_path, out_blend, args, report=None) -> TakeSummary:
             alignment, attachments = recombine.recombine_take(
                 context, take, skeleton, start_frame=args.skeleton_start, scale=args.skeleton_scale,
                 up_axis=args.skeleton_up, attach=not args.no_attach, hand_radius_m=args.hand_radius,
-                character_markers=lambda: _character_markers(take, session, result, options),
+                character_markers=functools.partial(_character_markers, take, session, result, options),
                 rope_paths=rope_paths, stored=(session, options), report=report)
         except recombine.SkeletonError as exc:
             raise BuildFailed(str(exc)) from None
