@@ -97,7 +97,7 @@ def cpd_fps(truth, n_frames: int, start: int) -> float | None:
         reg.register()
         done += 1
     el = time.process_time() - t
-    return done / el if el > 0 else None
+    return done / el if done and el > 0 else None
 
 
 def run(args) -> int:
@@ -121,8 +121,10 @@ def run(args) -> int:
               f"invented error {acc['invented_error_mm']:.1f} mm, non-rope points taken {acc['non_rope_taken']}")
         if method == "default" and not online:
             fps_default = session.n_frames / cpu
-    cpd = cpd_fps(truth, args.cpd_frames, truth.idle_frame + int(args.fps))
-    if cpd is None:
+    cpd = cpd_fps(truth, args.cpd_frames, truth.idle_frame + int(args.fps)) if args.cpd_frames > 0 else None
+    if args.cpd_frames <= 0:
+        print("  CPD: skipped (--cpd-frames 0)")
+    elif cpd is None:
         print("  CPD: pycpd is not installed (dev dependency): skipped")
     else:
         print(f"  pycpd DeformableRegistration frame to frame on the {len(truth.rope_names_at_idle)} rope points: "
