@@ -264,3 +264,28 @@ def test_plan_runs_never_draws_the_same_gap_twice():
     runs = gaps.plan_runs(observed, 100.0, 0, [(1, 10)], per_case=10, rng=np.random.default_rng(0))
     starts = sorted(g.start for run in runs for g in run)
     assert starts == list(range(2, 9))  # all seven possible gaps, each once, then the planner stops
+
+
+def test_causal_neighbour_fill_follows_the_neighbours_from_the_past_only():
+    """Exact for a marker moving rigidly with its neighbours, like pattern fill; but what comes after a
+    frame never changes its fill there: the samples after the gap and the donors' future are not read."""
+    t = np.arange(120, dtype=np.float64)[:, None]
+    right = np.hstack([50 * np.sin(t / 9.0), 3 * t, np.cos(t / 5.0)])  # (F, 3) a donor
+    left = right + [0.0, -200.0, 0.0]
+    marker = right + [0.0, -100.0, 0.0]
+    gapped = _gapped(marker, 50, 90)
+    fill = baselines.neighbour_fill(gapped, 50, 90, [left, right], [0.5, 0.5])
+    np.testing.assert_allclose(fill, marker[50:90], atol=1e-9)
+    # the future changed (the marker after the gap, the donors from frame 70 on): frames 50..69 stay the same
+    later = gapped.copy()
+    later[90:] += 500.0
+    left_later, right_later = left.copy(), right.copy()
+    left_later[70:] += 300.0
+    right_later[70:] = np.nan  # a donor hidden from 70 on is held at its last sample
+    again = baselines.neighbour_fill(later, 50, 90, [left_later, right_later], [0.5, 0.5])
+    np.testing.assert_allclose(again[:20], fill[:20], atol=1e-9)
+    assert np.abs(again[20:] - fill[20:]).max() > 100.0
+    # no donor: the last sample is held; no sample before the gap: nothing to fill from
+    np.testing.assert_allclose(baselines.neighbour_fill(gapped, 50, 90, [], []), np.repeat(marker[49:50], 40, axis=0))
+    with pytest.raises(baselines.FillError):
+        baselines.neighbour_fill(_gapped(marker, 0, 30), 0, 30, [left], [1.0])

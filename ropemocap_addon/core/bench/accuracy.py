@@ -52,7 +52,7 @@ SEPARATION_S = 2.0
 #: frames either side of a gap where the held-back markers must be seen (so the gap is exactly n long)
 CONTEXT_FRAMES = 2
 
-BASELINES = ("linear", "spline", "pattern")
+BASELINES = ("linear", "spline", "pattern", "causal neighbour")
 #: tracker variants: name -> TrackParams keyword arguments
 TRACKERS = {
     "thesis online": {"method": "thesis", "online": True},
@@ -202,7 +202,8 @@ def _baseline_fill(method: str, dense: np.ndarray, gap: gaps.Gap, j: int) -> np.
         if method == "spline":
             return baselines.spline_fill(traj, gap.start, gap.stop)
         donors, weights = baselines.neighbour_donors(gap.first_marker, gap.n_markers, dense.shape[1], j)
-        return baselines.pattern_fill(traj, gap.start, gap.stop, [dense[:, d] for d in donors], weights)
+        fill = baselines.pattern_fill if method == "pattern" else baselines.neighbour_fill
+        return fill(traj, gap.start, gap.stop, [dense[:, d] for d in donors], weights)
     except baselines.FillError:
         return None
 

@@ -11,6 +11,9 @@ in the same unit. Frames are equally spaced, so time is the frame index.
 - ``pattern_fill``: the gap follows a donor's motion (here the interpolation of
   the block's two rope neighbours), offset so it joins both ends (Vicon's
   "pattern fill", Motive's "pattern-based" fill).
+- ``neighbour_fill``: the causal form (what a live tool can do, and what the thesis's
+  N term is): the marker's last sample moved as its rope neighbours moved since,
+  from past samples only (the online target's baseline).
 """
 
 from __future__ import annotations
@@ -104,6 +107,42 @@ def pattern_fill(traj: np.ndarray, start: int, stop: int, donors, weights) -> np
     t = (np.arange(start, stop) - a) / float(b - a)
     offset = off_a + t[:, None] * (off_b - off_a)
     return motion[start - a:stop - a] + offset
+
+
+def _held_over(traj: np.ndarray, first: int, last: int) -> np.ndarray | None:
+    """(last - first + 1, 3) the donor over frames first..last, each missing sample its last sample before
+    (causal: nothing after a frame is used for it); None when it has no sample at or before `first`."""
+    seen = np.flatnonzero(_finite_rows(traj[:last + 1]))
+    if len(seen) == 0 or seen[0] > first:
+        return None
+    frames = np.arange(first, last + 1)
+    return traj[seen[np.searchsorted(seen, frames, side="right") - 1]].astype(np.float64)
+
+
+def neighbour_fill(traj: np.ndarray, start: int, stop: int, donors, weights) -> np.ndarray:
+    """(n, 3): the causal neighbour-displacement fill: x(k) = x(a) + d(k) - d(a), with a the last sample
+    before the gap and d(t) = Σ w_i d_i(t) / Σ w_i the donors' motion, each donor held at its last sample
+    where it is missing itself. Uses no sample after frame k for frame k (a live fill). Exact for a marker
+    that moves rigidly (in translation) with its neighbours; with no usable donor it holds x(a).
+    FillError when the marker has no sample before the gap."""
+    seen = np.flatnonzero(_finite_rows(traj[:start]))
+    if len(seen) == 0:
+        raise FillError(f"no sample on the left of the gap at frame {start}")
+    a = int(seen[-1])
+    motion = np.zeros((stop - a, 3))
+    total = 0.0
+    for donor, w in zip(donors, weights, strict=True):
+        if w <= 0:
+            continue
+        d = _held_over(np.asarray(donor, dtype=np.float64), a, stop - 1)
+        if d is None:
+            continue
+        motion += w * d
+        total += w
+    if total == 0.0:
+        return np.repeat(traj[a][None].astype(np.float64), stop - start, axis=0)
+    motion /= total
+    return traj[a] + (motion[start - a:] - motion[0])
 
 
 def neighbour_donors(first_marker: int, n_markers: int, n_rope: int, marker: int):

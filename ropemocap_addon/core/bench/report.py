@@ -283,6 +283,7 @@ def plot(results, path, methods, lengths, markers_held, per_session: bool = Fals
     fig, axes = plt.subplots(n_rows, len(markers_held), figsize=(4.2 * len(markers_held), 3.0 * n_rows + 0.6),
                              squeeze=False, sharex=True)
     styles = {"linear": ("tab:gray", ":"), "spline": ("tab:brown", ":"), "pattern": ("tab:olive", "--"),
+              "causal neighbour": ("tab:green", ":"),
               "thesis online": ("tab:blue", "-."), "default online": ("tab:orange", "-"),
               "default offline": ("tab:red", "-")}
     for col, k in enumerate(markers_held):
