@@ -193,6 +193,20 @@ def bake(fcurves, first: int, last: int):
         fc.convert_to_samples(int(first), int(last) + 1)  # [start, end): one sample per frame, last included
 
 
+def unbake(fcurve) -> bool:
+    """Give a baked `fcurve` its keys back, one per sample (FCurve.convert_to_keyframes: the Graph Editor's
+    Unbake Curve), so they can be selected and edited; returns whether it was baked."""
+    if len(fcurve.keyframe_points) or not len(fcurve.sampled_points):
+        return False
+    samples = fcurve.sampled_points
+    first, last = samples[0].co[0], samples[len(samples) - 1].co[0]
+    fcurve.convert_to_keyframes(int(round(first)), int(round(last)) + 1)
+    points = fcurve.keyframe_points  # LINEAR, as the keys were before baking: sub-frames play as the samples did
+    points.foreach_set("interpolation", np.full(len(points), INTERPOLATION["LINEAR"], dtype=np.int32))
+    fcurve.update()
+    return True
+
+
 def read_keys(fcurve):
     """(K,) frames and (K,) values of `fcurve`'s keys (or of its baked samples), float32."""
     points = fcurve.keyframe_points if len(fcurve.keyframe_points) or not len(fcurve.sampled_points) else \

@@ -1,7 +1,12 @@
 """Collection "<take> Rope": the tracked rope as animated empties and a tube drawn live through them.
 
 * One empty per trace ("<take> Rope 01" = trace 0, the higher end at the init
-  frame), keyed at every frame the tracker gave a position. Invented samples
+  frame), keyed at every frame the tracker gave a position (above
+  empties.BAKE_ABOVE_FRAMES frames, as baked samples, like the raw markers and
+  the character: a key is 72 bytes and Blender holds a second copy of every
+  action it evaluates, 440 MB for a ten-minute take's 14 traces; Select
+  Invented Frames gives the traces it selects on their keys back, and so does
+  the Graph Editor's Channel > Keys > Unbake Curve). Invented samples
   are marked by a keyed custom property ``ropemocap_invented`` (1 = the tracker
   estimated this frame, 0 = a real marker) and a keyed object colour
   (INVENTED_COLOUR / OBSERVED_COLOUR), both CONSTANT keys at transitions only.
@@ -100,15 +105,17 @@ def build(context, take, result: TrackResult, options: dict, *, radius=0.005, re
     frames = timeline.scene_frames(result.frame_numbers, options["start_frame"])  # (F,)
     rope_blender = to_blender(result.rope, options).astype(np.float32)  # (F, R, 3)
     traces, entries = [], {}
+    bake = empties.should_bake(len(frames))
     for j in range(result.n_traces):
         have = np.flatnonzero(np.all(np.isfinite(rope_blender[:, j]), axis=1))
         ob = old.pop(f"trace {j}", None)
         if ob is None:
             ob = empties.animated_empty(trace_name(take.name, j), coll, have, rope_blender[have, j], frames,
                                         display_type="SPHERE", size=display_size, role="rope_trace",
-                                        take_collection=take)
+                                        take_collection=take, bake=bake)
         else:
-            empties.animate(ob, have, rope_blender[have, j], frames, role="rope_trace", take_collection=take)
+            empties.animate(ob, have, rope_blender[have, j], frames, role="rope_trace", take_collection=take,
+                            bake=bake)
         ob["ropemocap_trace"] = j
         if len(have):
             _key_status(ob, have, result.rope_status[have, j], frames)

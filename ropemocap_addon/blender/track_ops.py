@@ -546,13 +546,15 @@ class ROPEMOCAP_OT_select_invented(bpy.types.Operator):
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
         objs = _chosen_traces(props, take, self.only_active)
-        selected = 0
+        selected = unbaked = 0
         for ob in objs:
             intervals = invented_intervals(ob)
             for index in range(3):
                 fc = anim_keys.find_fcurve(ob, "location", index)
                 if fc is None:
                     continue
+                if anim_keys.unbake(fc):  # a long take's trace holds baked samples: keys to select
+                    unbaked += index == 0
                 frames, _values = anim_keys.read_keys(fc)
                 hit = np.zeros(len(frames), dtype=bool)
                 for a, b in intervals:
@@ -566,7 +568,8 @@ class ROPEMOCAP_OT_select_invented(bpy.types.Operator):
                     selected += int(hit.sum())
             if ob.name in context.view_layer.objects:
                 ob.select_set(bool(intervals) or (self.mode == "EXTEND" and ob.select_get()))
-        self.report({'INFO'}, f"{selected} invented frames selected on {len(objs)} rope traces")
+        keys = f" ({unbaked} of them turned from baked samples into keys)" if unbaked else ""
+        self.report({'INFO'}, f"{selected} invented frames selected on {len(objs)} rope traces{keys}")
         return {'FINISHED'}
 
 

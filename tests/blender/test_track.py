@@ -312,3 +312,35 @@ def test_after_tracking_the_raw_take_is_hidden_and_a_stage_frames_it(scene_with_
     for point in mm_y_up_to_blender(rope[59]):  # the rope is inside the picture
         x, y, _z = world_to_camera_view(scene, stage["CAMERA"], __import__("mathutils").Vector(point))
         assert 0.0 < x < 1.0 and 0.0 < y < 1.0
+
+
+def test_a_long_takes_rope_traces_are_baked_and_select_invented_gives_their_keys_back(scene_with_take, monkeypatch):
+    """Above empties.BAKE_ABOVE_FRAMES frames (here lowered to this take's length) the traces hold baked
+    samples, not keys (a ten-minute take's keys and their evaluated copy are 440 MB): the rope is where
+    it was, and Select Invented Frames turns the traces it selects on back into keys, LINEAR, selected
+    on the invented frames."""
+    from ropemocap_addon.blender import empties
+
+    scene, take, _session, _rope = scene_with_take
+    bpy.ops.ropemocap.track_rope()
+    keyed = [anim_keys.read_keys(anim_keys.find_fcurve(ob, "location", 1)) for ob in rope_traces(take)]
+    monkeypatch.setattr(empties, "BAKE_ABOVE_FRAMES", N_FRAMES - 1)
+    assert bpy.ops.ropemocap.track_rope() == {"FINISHED"}
+    traces = rope_traces(take)
+    for ob, (frames, values) in zip(traces, keyed, strict=True):
+        fc = anim_keys.find_fcurve(ob, "location", 1)
+        assert len(fc.keyframe_points) == 0 and len(fc.sampled_points) == len(frames)
+        baked_frames, baked_values = anim_keys.read_keys(fc)
+        np.testing.assert_array_equal(baked_frames, frames)
+        np.testing.assert_allclose(baked_values, values, atol=1e-6)
+    assert bpy.ops.ropemocap.select_invented() == {"FINISHED"}
+    fc = anim_keys.find_fcurve(traces[GAP[0]], "location", 0)
+    assert len(fc.keyframe_points) == N_FRAMES and len(fc.sampled_points) == 0
+    assert {k.interpolation for k in fc.keyframe_points} == {"LINEAR"}
+    sel = np.zeros(len(fc.keyframe_points), dtype=bool)
+    fc.keyframe_points.foreach_get("select_control_point", sel)
+    frames, _ = anim_keys.read_keys(fc)
+    assert frames[sel].astype(int).tolist() == GAP_SCENE_FRAMES
+    scene.frame_set(GAP_SCENE_FRAMES[0])  # the keys play what the keys before baking played
+    i = int(np.flatnonzero(keyed[GAP[0]][0] == GAP_SCENE_FRAMES[0])[0])
+    assert traces[GAP[0]].location[1] == pytest.approx(float(keyed[GAP[0]][1][i]), abs=1e-6)
