@@ -148,3 +148,26 @@ def test_bench_generalise_runs_two_seeds_through_the_cli_and_prints_one_table(tm
     lines = out_csv.read_text().splitlines()
     assert lines[0].startswith("seed,kind,fps,markers,id_acc,false_rope,cover5,lost") and len(lines) == 3
     assert [line.split(",")[0] for line in lines[1:]] == ["0", "1"]
+
+
+def test_the_gap_rows_split_where_the_trace_is_right_at_both_edges_from_the_rest():
+    """A gap whose trace is within 20 mm of the marker the frame before and after is a filling question; one
+    where it is not (or no trace) a labelling one: the table gives each its own row, with pattern fill on the
+    same gaps beside it."""
+    from ropemocap_addon.core.bench.accuracy import GapRecord
+
+    def rec(method, marker, error_mm, edge=None, lost=False):
+        return GapRecord(session="seed 3", method=method, n_markers=1, length=30, marker=marker, first_marker=marker,
+                         start_frame=100 + marker, errors_mm=None if lost else np.full(30, error_mm), lost=lost,
+                         edge_mm=edge)
+
+    records = [rec("default offline", 0, 5.0, (1.0, 2.0)), rec("pattern", 0, 8.0),
+               rec("default offline", 1, 7.0, (3.0, 19.0)), rec("pattern", 1, 10.0),
+               rec("default offline", 2, 300.0, (2.0, 140.0)), rec("pattern", 2, 30.0),
+               rec("default offline", 3, 0.0, None, lost=True), rec("pattern", 3, 50.0)]
+    result = generalise.SeedResult(seed=3, kind="swing", fps=120.0, units="mm", markers=4, frames=400,
+                                   scores=None, records=records)
+    right, wrong = generalise.edge_rows([result], "default offline", 1, 30)
+    assert "right at both edges (×2)" in right and "| 6.0 / " in right and "pattern there: 9.0 / " in right
+    assert "wrong at an edge, or no trace (×2)" in wrong and "| 300.0 / " in wrong and "(50 % lost)" in wrong
+    assert "pattern there: 40.0 / " in wrong

@@ -215,9 +215,38 @@ def table(results: list[SeedResult], label: str) -> list[str]:
             worst = worst_decile([s["mean_mm"] for s in per_session if s["gaps"]], higher_is_worse=True)
             lines.append(f"| gap {k} x {n} fr, mm (×{len(recs)}): {m} | {report.cell(accuracy.summarise(recs))} | "
                          f"{_mm(worst)} |")
+        lines += edge_rows(results, label, k, n)
     if any(r.auto is not None for r in results):
         lines += auto_rows(results)
     return lines
+
+
+#: a tracker's trace is right at a gap's edge when it is within this (mm) of the true marker there
+EDGE_RIGHT_MM = 20.0
+
+
+def edge_rows(results: list[SeedResult], label: str, k: int, n: int) -> list[str]:
+    """Two rows for one gap case: the tracker's mean error on the gaps where its trace is right at both edges
+    (within EDGE_RIGHT_MM the frame before and after: the gap is a filling question) and on the others (its
+    trace was, or went, on another point: a labelling one), each beside pattern fill on the same gaps."""
+    ours, pattern = {}, {}
+    for r in results:
+        for g in r.records:
+            if (g.n_markers, g.length) != (k, n):
+                continue
+            key = (r.seed, g.marker, g.start_frame)
+            if g.method == label:
+                ours[key] = g
+            elif g.method == "pattern":
+                pattern[key] = g
+    right = {key for key, g in ours.items() if g.edge_mm is not None and max(g.edge_mm) <= EDGE_RIGHT_MM}
+    rows = []
+    for name, keys in (("right at both edges", right), ("wrong at an edge, or no trace", set(ours) - right)):
+        mine = accuracy.summarise([ours[key] for key in keys])
+        theirs = accuracy.summarise([pattern[key] for key in keys if key in pattern])
+        rows.append(f"| gap {k} x {n}: {label} where its trace is {name} (×{len(keys)}) | {report.cell(mine)} | "
+                    f"pattern there: {report.cell(theirs)} |")
+    return rows
 
 
 def auto_rows(results: list[SeedResult]) -> list[str]:
