@@ -193,10 +193,20 @@ def bake(fcurves, first: int, last: int):
         fc.convert_to_samples(int(first), int(last) + 1)  # [start, end): one sample per frame, last included
 
 
+def is_baked(fcurve) -> bool:
+    """Whether `fcurve` holds baked samples (and so no keys)."""
+    return not len(fcurve.keyframe_points) and bool(len(fcurve.sampled_points))
+
+
+def points_of(fcurve):
+    """`fcurve`'s keys, or its baked samples when it is baked (both have `co`)."""
+    return fcurve.sampled_points if is_baked(fcurve) else fcurve.keyframe_points
+
+
 def unbake(fcurve) -> bool:
     """Give a baked `fcurve` its keys back, one per sample (FCurve.convert_to_keyframes: the Graph Editor's
     Unbake Curve), so they can be selected and edited; returns whether it was baked."""
-    if len(fcurve.keyframe_points) or not len(fcurve.sampled_points):
+    if not is_baked(fcurve):
         return False
     samples = fcurve.sampled_points
     first, last = samples[0].co[0], samples[len(samples) - 1].co[0]
@@ -209,8 +219,7 @@ def unbake(fcurve) -> bool:
 
 def read_keys(fcurve):
     """(K,) frames and (K,) values of `fcurve`'s keys (or of its baked samples), float32."""
-    points = fcurve.keyframe_points if len(fcurve.keyframe_points) or not len(fcurve.sampled_points) else \
-        fcurve.sampled_points
+    points = points_of(fcurve)
     k = len(points)
     co = np.empty(2 * k, dtype=np.float32)
     points.foreach_get("co", co)

@@ -243,14 +243,9 @@ def _importing_alone(context):
 # --- sampling -------------------------------------------------------------------------
 
 
-def _points(fc):
-    """An F-curve's keys, or its baked samples when it has no keys."""
-    return fc.keyframe_points if len(fc.keyframe_points) or not len(fc.sampled_points) else fc.sampled_points
-
-
 def action_frame_range(armature) -> tuple[int, int]:
     """(first, last) integer frames the armature's keys (or baked samples) span."""
-    frames = [p.co.x for fc in anim_keys.fcurves_of(armature) for points in (_points(fc),) if len(points)
+    frames = [p.co.x for fc in anim_keys.fcurves_of(armature) for points in (anim_keys.points_of(fc),) if len(points)
               for p in (points[0], points[-1])]
     if not frames:
         raise SkeletonError(f"the skeleton {armature.name} has no animation")
@@ -275,7 +270,7 @@ def retime_action(armature, scale: float, shift: float) -> None:
     (the same line between the keys, LINEAR).
     """
     for fc in anim_keys.fcurves_of(armature):
-        baked = not len(fc.keyframe_points) and len(fc.sampled_points)
+        baked = anim_keys.is_baked(fc)  # (it is made keys below, and baked again after the move)
         if baked:
             samples = fc.sampled_points
             n = len(samples)
