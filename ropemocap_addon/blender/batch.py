@@ -269,28 +269,16 @@ def _character_markers(take, session, result, options):
     ten-minute take, character_dense's index arrays (~50 bytes a point) come to 180 MB at once beside
     the 240 MB it returns, and converting its (F, C, 3) to Blender's axes made another copy.
     """
-    from types import SimpleNamespace
-
     from ..core.commands.export import character_dense
-    from ..core.session import Session
     from . import build_character
     from .import_session import to_blender
 
-    point_track = np.asarray(result.point_track)
-    if point_track.shape != (session.n_points,):
-        character_dense(session, result)  # raises its message: the tracking is not of this session
-    n_traj = int(point_track.max()) + 1 if point_track.size and point_track.max() >= 0 else 0
+    n_traj = character_dense(session, result, frames=(0, 0)).shape[1]  # (and its check of the tracking)
     rows = session.frame_numbers - session.frame_numbers[0]  # (F,) row of each frame on the grid
     out = np.full((int(rows[-1]) + 1, n_traj, 3), np.nan, dtype=np.float32)
     for k0 in range(0, session.n_frames, CHARACTER_STRETCH):
         k1 = min(k0 + CHARACTER_STRETCH, session.n_frames)
-        a, b = int(session.offsets[k0]), int(session.offsets[k1])
-        stretch = Session(points=session.points[a:b], offsets=session.offsets[k0:k1 + 1] - a,
-                          frame_numbers=session.frame_numbers[k0:k1], fps=session.fps, units=session.units,
-                          up_axis=session.up_axis)
-        # character_dense reads only the result's point_track; (k1 - k0, C' <= C, 3) float32 file units
-        dense = character_dense(stretch, SimpleNamespace(point_track=point_track[a:b]))
-        out[rows[k0:k1], :dense.shape[1]] = to_blender(dense, options)
+        out[rows[k0:k1]] = to_blender(character_dense(session, result, frames=(k0, k1)), options)
     names = [build_character.character_name(take.name, c) for c in range(n_traj)]
     return out, names
 

@@ -79,6 +79,14 @@ def test_character_session_from_tracking():
     assert (labelled.fps, labelled.units, labelled.up_axis) == (120.0, "mm", "Y")
 
 
+def test_character_dense_of_a_stretch_is_that_stretch_of_the_whole():
+    session, result, _ = tracked_take()
+    whole = export.character_dense(session, result)
+    for k0, k1 in ((0, 30), (8, 17), (10, 15), (29, 30), (4, 4)):
+        np.testing.assert_array_equal(export.character_dense(session, result, frames=(k0, k1)), whole[k0:k1])
+    assert export.character_dense(session, result, frames=(0, 0)).shape == (0, 3, 3)  # every trajectory's column
+
+
 def test_labelled_input_keeps_its_labels():
     dense = np.random.default_rng(0).normal(size=(4, 2, 3)).astype(np.float32)
     session = Session.from_dense(dense, names=["LWRA", "RWRA"], fps=100.0, units="m", up_axis="Z")

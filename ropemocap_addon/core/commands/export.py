@@ -93,21 +93,26 @@ def _unique_pairs(a: np.ndarray, b: np.ndarray):
     return [(int(x), int(y)) for x, y in pairs]
 
 
-def character_dense(session: Session, result: TrackResult) -> np.ndarray:
-    """(F, C, 3) float32 character trajectories in file units/axes, NaN where absent."""
+def character_dense(session: Session, result: TrackResult, frames: tuple[int, int] | None = None) -> np.ndarray:
+    """(F, C, 3) float32 character trajectories in file units/axes, NaN where absent; with `frames` = (k0, k1),
+    only frame indices k0 .. k1 - 1: (k1 - k0, C, 3), C still every trajectory of the tracking (a long take
+    made a stretch at a time never holds the whole take's index arrays)."""
     point_track = np.asarray(result.point_track)
     if point_track.shape != (session.n_points,):
         raise CommandError(f"the tracking has {point_track.shape[0]} points but {session.source or 'the session'} "
                            f"has {session.n_points}: was it made from this capture file?")
     n_traj = int(point_track.max()) + 1 if point_track.size and point_track.max() >= 0 else 0
-    dense = np.full((session.n_frames, n_traj, 3), np.nan, dtype=np.float32)
-    mine = np.flatnonzero(point_track >= 0)
-    frame = session.point_frame_index[mine]
+    k0, k1 = (0, session.n_frames) if frames is None else (int(frames[0]), int(frames[1]))
+    a, b = int(session.offsets[k0]), int(session.offsets[k1])
+    track = point_track[a:b]  # the stretch's points
+    frame = np.repeat(np.arange(k1 - k0, dtype=np.int64), np.diff(session.offsets[k0:k1 + 1]))  # row of each
+    dense = np.full((k1 - k0, n_traj, 3), np.nan, dtype=np.float32)
+    mine = np.flatnonzero(track >= 0)
     # a tracker never gives one trajectory two points in a frame; if it did, the first wins
-    flat = frame * max(n_traj, 1) + point_track[mine]
+    flat = frame[mine] * max(n_traj, 1) + track[mine]
     _, first = np.unique(flat, return_index=True)
     keep = mine[first]
-    dense[session.point_frame_index[keep], point_track[keep]] = session.points[keep]
+    dense[frame[keep], track[keep]] = session.points[a + keep]
     return dense
 
 
