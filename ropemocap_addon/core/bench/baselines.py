@@ -89,24 +89,31 @@ def pattern_fill(traj: np.ndarray, start: int, stop: int, donors, weights) -> np
     """
     before, after = _neighbour_samples(traj, start, stop, 1, len(traj))
     a, b = before[-1], after[0]
-    motion = np.zeros((b - a + 1, 3))
-    total = 0.0
-    for donor, w in zip(donors, weights, strict=True):
-        if w <= 0:
-            continue
-        d = _interpolated_over(np.asarray(donor, dtype=np.float64), a, b)
-        if d is None:
-            continue
-        motion += w * d
-        total += w
-    if total == 0.0:
+    motion = _donor_motion(donors, weights, a, b, _interpolated_over)
+    if motion is None:
         return linear_fill(traj, start, stop)
-    motion /= total
     off_a = traj[a] - motion[0]
     off_b = traj[b] - motion[-1]
     t = (np.arange(start, stop) - a) / float(b - a)
     offset = off_a + t[:, None] * (off_b - off_a)
     return motion[start - a:stop - a] + offset
+
+
+def _donor_motion(donors, weights, first: int, last: int, over) -> np.ndarray | None:
+    """(last - first + 1, 3) the donors' weighted mean motion Σ w_i d_i / Σ w_i over frames first..last, each
+    donor's frames read by `over(donor, first, last)` (None: that donor cannot be used); None when no donor
+    can."""
+    motion = np.zeros((last - first + 1, 3))
+    total = 0.0
+    for donor, w in zip(donors, weights, strict=True):
+        if w <= 0:
+            continue
+        d = over(np.asarray(donor, dtype=np.float64), first, last)
+        if d is None:
+            continue
+        motion += w * d
+        total += w
+    return motion / total if total > 0.0 else None
 
 
 def _held_over(traj: np.ndarray, first: int, last: int) -> np.ndarray | None:
@@ -129,19 +136,9 @@ def neighbour_fill(traj: np.ndarray, start: int, stop: int, donors, weights) -> 
     if len(seen) == 0:
         raise FillError(f"no sample on the left of the gap at frame {start}")
     a = int(seen[-1])
-    motion = np.zeros((stop - a, 3))
-    total = 0.0
-    for donor, w in zip(donors, weights, strict=True):
-        if w <= 0:
-            continue
-        d = _held_over(np.asarray(donor, dtype=np.float64), a, stop - 1)
-        if d is None:
-            continue
-        motion += w * d
-        total += w
-    if total == 0.0:
+    motion = _donor_motion(donors, weights, a, stop - 1, _held_over)
+    if motion is None:
         return np.repeat(traj[a][None].astype(np.float64), stop - start, axis=0)
-    motion /= total
     return traj[a] + (motion[start - a:] - motion[0])
 
 
