@@ -218,3 +218,84 @@ def test_the_order_shown_before_tracking_is_the_trackers():
     shuffled = np.array([5, 0, 8, 3, 1, 7, 2, 6, 4])  # the points of frame 0, in the user's pick order
     order = selection_order(s, int(s.offsets[0]) + shuffled, 0)
     np.testing.assert_array_equal(shuffled[order], np.arange(9))
+
+
+def _labeller_of(session, dense, names):
+    """A FragmentLabeller grown from the selection of `names` at frame 0, with the rope's true spacing."""
+    res = resolve(TrackParams(), session.fps, session.metres_per_unit, session.n_frames)
+    tl = build(session, res.units(res.jump_m))
+    init_points = np.array([int(session.offsets[0]) + i for i in range(len(names))])
+    lab = FragmentLabeller(session.points, session.offsets, tl, init_points, np.full(len(names) - 1, SPACING), res)
+    lab.run()
+    return lab, tl
+
+
+def test_a_fragment_is_its_traces_marker_by_own_motion_only_where_no_other_point_is_as_near():
+    """Marker 3 skips frame 98 (its fragment ends at 97, a new one starts at 99): 2 frames on, its own
+    velocity puts it within noise + ½·a_max·2² of where it is, and nothing else is that near, so the new
+    fragment is trace 3's marker whatever the order says. A ghost beside it at frame 99 takes that away."""
+    from ropemocap_addon.core.tracker.offline.order_evidence import own_motion_marker
+
+    dense = rope_take()
+    dense[98, 3] = np.nan
+    s = session_of(dense)
+    lab, tl = _labeller_of(s, dense, rope_names())
+    after = int(tl.point_tracklet[int(s.offsets[99]) + 3])
+    assert tl.first[after] == 99
+    lab.release(after)  # as if the labelling had refused it
+    assert own_motion_marker(lab, after, 3)
+    assert not own_motion_marker(lab, after, 5)  # trace 5's own motion puts it elsewhere
+
+    ghost = dense.copy()
+    ghost[99:, -1] = dense[99:, 3] + np.array([0.01, 0.0, 0.0])  # a character column moved beside marker 3
+    s2 = session_of(ghost)
+    lab2, tl2 = _labeller_of(s2, ghost, rope_names())
+    after2 = int(tl2.point_tracklet[int(s2.offsets[99]) + 3])
+    if lab2.label[after2] >= 0:
+        lab2.release(after2)
+    assert not own_motion_marker(lab2, after2, 3)
+
+
+def test_a_wrong_init_order_is_read_again_from_the_markers_the_labelling_refused():
+    """Tuning take 47 of `synth random`: the rope lies in folds at the init frame and the selected fragments
+    end before it stretches out, so their chords give a wrong order (9 10 0 1 2 8 7 3 6 4 5). The
+    labelling refuses the markers' returns that would show it wrong; the ones each trace's own motion
+    vouches for show the rope's chords, the order is read again, and the labelling in the new order
+    explains more of the take. Without the re-reading (REORDER_ROUNDS = 0) the order and the tracking are
+    worse."""
+    from ropemocap_addon.core.bench import accuracy
+    from ropemocap_addon.core.bench.generalise_scores import score_take
+    from ropemocap_addon.core.synth.random_take import generate_random
+    from ropemocap_addon.core.tracker import methods
+
+    session, truth = generate_random(47)
+
+    def run():
+        r = accuracy.track_on_truth(session, truth, {"method": "default", "online": False})
+        sc = score_take(r, truth.rope, truth.rope_seen, truth.point_kind, truth.point_marker, 0,
+                        session.metres_per_unit)
+        seeds = r.rope_point_index[truth.idle_index]
+        markers = truth.point_marker[seeds]
+        true_neighbours = int(np.sum(np.abs(np.diff(markers)) == 1))
+        return r, sc.covered / sc.pairs, true_neighbours
+
+    r, cover, neighbours = run()
+    old = methods.REORDER_ROUNDS
+    methods.REORDER_ROUNDS = 0
+    try:
+        r0, cover0, neighbours0 = run()
+    finally:
+        methods.REORDER_ROUNDS = old
+    assert any("read again" in n for n in r.notes)
+    assert not any("read again" in n for n in r0.notes)
+    assert neighbours > neighbours0
+    assert cover > cover0 + 0.1
+
+
+def test_a_rope_in_its_right_order_is_not_read_again():
+    """A turning rope whose selection's chords already give the order: nothing refused says otherwise."""
+    dense = rope_take()
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    check_labels(s, dense, r)
+    assert not any("read again" in n for n in r.notes)

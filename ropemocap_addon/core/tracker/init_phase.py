@@ -32,7 +32,14 @@ class InitResult:
     #: (R-1,) float64 rest spacing l_j between trace j and j+1 (file units).
     rest_spacing: np.ndarray
     notes: list = field(default_factory=list)
+    #: (R, R) float64 the longest chord each two traces' fragments show (default methods; rope order), or None
+    longest: np.ndarray | None = None
 
+    def reordered(self, order: np.ndarray, metres_per_unit: float) -> InitResult:
+        """The same selection with its traces in `order` (R,) (indices into this one's traces): the window
+        and the rest spacing as :func:`init_from_selection` reads them for that order."""
+        return _in_order(self.init_points, self.window_points, self.window_positions, self.longest,
+                         list(self.notes), order, metres_per_unit)
 
 def follow_average(session, init_points: np.ndarray, k0: int, window: int, gamma: float):
     """Follow markers through frames k0 .. k0+window-1 by their average position (thesis 3.4).
@@ -143,13 +150,20 @@ def init_from_selection(session, init_points: np.ndarray, k0: int, res, tracklet
         notes.append("init: rope order read from the markers' motion around the init frame (at the init "
                      "frame itself some markers of different parts of the rope are closer "
                      "than neighbours)")
-    idx, pos, init_points, pts0 = idx[:, order], pos[:, order], init_points[order], pts0[order]
+    return _in_order(init_points, idx, pos, longest, notes, order, session.metres_per_unit)
+
+
+def _in_order(init_points, window_points, window_positions, longest, notes, order, metres_per_unit) -> InitResult:
+    """The default methods' InitResult of the selected points `init_points` (R,) with their init window
+    (W, R) / (W, R, 3) (row 0 the init frame) and (R, R) longest chords, its traces in `order` (R,)."""
+    idx, pos = window_points[:, order], window_positions[:, order]
+    longest = longest[np.ix_(order, order)]
     # the chords as seen in the window (a marker taped off its even place gives a short chord that is no
     # bend, so none is raised to the median), or the longest chord where the fragments show more: both
     # are lower bounds of the rope between the two
-    seen = _rest_from_window(idx, pos, pts0, notes, session.metres_per_unit, bent_fraction=None)
-    rest = np.maximum(seen, longest[order[:-1], order[1:]])
-    return InitResult(init_points, idx, pos, pos.mean(axis=0), rest, notes)
+    seen = _rest_from_window(idx, pos, pos[0], notes, metres_per_unit, bent_fraction=None)
+    rest = np.maximum(seen, np.diagonal(longest, 1))
+    return InitResult(init_points[order], idx, pos, pos.mean(axis=0), rest, notes, longest)
 
 
 def order_from_motion(session, tracklets, init_points: np.ndarray, k0: int):

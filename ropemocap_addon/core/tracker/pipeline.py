@@ -51,10 +51,10 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
     method = method_for(res)
     init = method.initialise(session, sel, k0, res, tracklets)
     arrays = RopeArrays(session.n_frames, len(init.init_points), session.n_points)
-    notes += init.notes
     timings["init"] = time.perf_counter() - t
     t = time.perf_counter()
-    method.track(session, tracklets, init, res, arrays, k0, progress)
+    init = method.track(session, tracklets, init, res, arrays, k0, progress) or init
+    notes += init.notes
     timings["rope"] = time.perf_counter() - t
     if method.offline:
         # offline, a claim's whole history is known: a body marker the rope rode through an occlusion

@@ -109,6 +109,9 @@ class FragmentLabeller:
         self._picks: dict = {}  # fragment length -> the frames it is judged on
         self._evidence_cache: dict = {}  # fragment -> _evidence, while _keep_evidence
         self._keep_evidence = False
+        #: (fragment, trace) pairings refused only for breaking the rope's reach to labelled traces: what the
+        #: rope order is judged by afterwards (offline/order_evidence.py)
+        self.reach_refused: set = set()
 
     # --- fragments held -------------------------------------------------------------------
 
@@ -159,9 +162,25 @@ class FragmentLabeller:
         """Where trace j's own nearest labelled sample on `side` (-1 before, +1 after) of frame k_end
         puts it at k_end: (prediction (3,), bound) or None when there is none within PROPOSE_SECONDS.
 
-        From the last sample and its velocity a marker strays at most marker noise + ½·a_max·gap²
-        (with no velocity known, noise + v_max·gap). The prediction is the thesis's blend (eq. 3.6):
+        The bound is :meth:`_own_extrapolation`'s. The prediction is the thesis's blend (eq. 3.6):
         α·(own velocity) + (1 − α)·(its adjacent neighbours' displacement), α = 1/gap."""
+        got = self._own_extrapolation(j, k_end, side)
+        if got is None:
+            return None
+        kb, own, bound, _moving = got
+        gap = abs(k_end - kb)
+        disp = [self.pos[k_end, n] - self.pos[kb, n] for n in (j - 1, j + 1)
+                if 0 <= n < self.n_traces and self.occ[kb, n] >= 0 and self.occ[k_end, n] >= 0]
+        alpha = 1.0 / max(gap, 1)
+        struct = self.pos[kb, j] + np.mean(disp, axis=0) if disp else own
+        return alpha * own + (1.0 - alpha) * struct, bound
+
+    def _own_extrapolation(self, j: int, k_end: int, side: int):
+        """Trace j's own nearest labelled sample on `side` (-1 before, +1 after) of frame k_end, moved on to
+        k_end by its own velocity alone: (its frame kb, position (3,), bound, whether its velocity was
+        known) or None when there is none within PROPOSE_SECONDS. From the last sample and its velocity a
+        marker strays at most marker noise + ½·a_max·gap² (with no velocity known: the sample itself,
+        within noise + v_max·gap)."""
         kb = self._own_sample(j, k_end, side)
         if kb is None:
             return None
@@ -171,16 +190,8 @@ class FragmentLabeller:
         base = self.pos[kb, j]
         k_prev = kb + side  # the sample before kb, seen from kb looking away from the fragment
         if 0 <= k_prev < self.n_frames and self.occ[k_prev, j] >= 0:
-            own = base + (base - self.pos[k_prev, j]) * gap
-            bound = self.noise + 0.5 * self.accel * gap * gap
-        else:
-            own = base
-            bound = self.noise + self.speed * gap
-        disp = [self.pos[k_end, n] - self.pos[kb, n] for n in (j - 1, j + 1)
-                if 0 <= n < self.n_traces and self.occ[kb, n] >= 0 and self.occ[k_end, n] >= 0]
-        alpha = 1.0 / max(gap, 1)
-        struct = base + np.mean(disp, axis=0) if disp else own
-        return alpha * own + (1.0 - alpha) * struct, bound
+            return kb, base + (base - self.pos[k_prev, j]) * gap, self.noise + 0.5 * self.accel * gap * gap, True
+        return kb, base, self.noise + self.speed * gap, False
 
     def _own_sample(self, j: int, k: int, side: int):
         """Frame of trace j's nearest labelled sample before (side -1) or after (+1) frame k, or None."""
@@ -322,6 +333,7 @@ class FragmentLabeller:
                 return None, set()
             return None, set(np.unique(held[held >= 0]).tolist())
         if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
+            self.reach_refused.add((t, j))
             fr, tr = np.nonzero(viol)
             return None, set(self.occ[frames[fr], tr].tolist())
         mean, scale = self.predict(j, frames)
@@ -595,6 +607,10 @@ class FragmentLabeller:
             taken += 1
             if progress is not None and taken % 32 == 0:
                 progress(min(1.0, taken / max(1, self.tl.n_tracklets)))
+
+    def held_samples(self) -> int:
+        """How many (frame, trace) samples the labelling holds: how much of the take it explains."""
+        return int(np.count_nonzero(self.occ >= 0))
 
     def write(self, arrays: RopeArrays):
         """The labelling into `arrays`: held samples observed; the others invented, linearly interpolated
