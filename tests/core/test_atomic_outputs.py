@@ -127,9 +127,18 @@ def test_a_track_write_killed_at_50_random_moments_leaves_the_old_or_the_new_set
         refs[name] = snapshot(write_track_outputs(result, session, tmp_path / f"ref_{name}"))
     out = tmp_path / "work" / "res"
     seconds = 0.0
-    for result in (a, b, a):  # how long one whole write takes here (the slowest of three: a shared machine)
+    # how long one whole write takes here, timed as the kills see it: in a forked writer, from the fork to
+    # its end (a forked writer runs slower than this process, on pages it copies as it writes; the slowest
+    # of three: a shared machine)
+    for result in (a, b, a):
         t = time.perf_counter()
-        write_track_outputs(result, session, out)
+        pid = os.fork()
+        if pid == 0:
+            try:
+                write_track_outputs(result, session, out)
+            finally:
+                os._exit(0)
+        os.waitpid(pid, 0)
         seconds = max(seconds, time.perf_counter() - t)
     rng = np.random.default_rng(19)
     seen = {"A": 0, "B": 0}
