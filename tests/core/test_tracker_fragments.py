@@ -220,7 +220,7 @@ def test_the_order_shown_before_tracking_is_the_trackers():
     np.testing.assert_array_equal(shuffled[order], np.arange(9))
 
 
-def _labeller_of(session, dense, names):
+def _labeller_of(session, names):
     """A FragmentLabeller grown from the selection of `names` at frame 0, with the rope's true spacing."""
     res = resolve(TrackParams(), session.fps, session.metres_per_unit, session.n_frames)
     tl = build(session, res.units(res.jump_m))
@@ -239,7 +239,7 @@ def test_a_fragment_is_its_traces_marker_by_own_motion_only_where_no_other_point
     dense = rope_take()
     dense[98, 3] = np.nan
     s = session_of(dense)
-    lab, tl = _labeller_of(s, dense, rope_names())
+    lab, tl = _labeller_of(s, rope_names())
     after = int(tl.point_tracklet[int(s.offsets[99]) + 3])
     assert tl.first[after] == 99
     lab.release(after)  # as if the labelling had refused it
@@ -249,7 +249,7 @@ def test_a_fragment_is_its_traces_marker_by_own_motion_only_where_no_other_point
     ghost = dense.copy()
     ghost[99:, -1] = dense[99:, 3] + np.array([0.01, 0.0, 0.0])  # a character column moved beside marker 3
     s2 = session_of(ghost)
-    lab2, tl2 = _labeller_of(s2, ghost, rope_names())
+    lab2, tl2 = _labeller_of(s2, rope_names())
     after2 = int(tl2.point_tracklet[int(s2.offsets[99]) + 3])
     if lab2.label[after2] >= 0:
         lab2.release(after2)

@@ -41,6 +41,7 @@ class InitResult:
         return _in_order(self.init_points, self.window_points, self.window_positions, self.longest,
                          list(self.notes), order, metres_per_unit)
 
+
 def follow_average(session, init_points: np.ndarray, k0: int, window: int, gamma: float):
     """Follow markers through frames k0 .. k0+window-1 by their average position (thesis 3.4).
 

@@ -162,9 +162,9 @@ class FragmentLabeller:
         """Where trace j's own nearest labelled sample on `side` (-1 before, +1 after) of frame k_end
         puts it at k_end: (prediction (3,), bound) or None when there is none within PROPOSE_SECONDS.
 
-        The bound is :meth:`_own_extrapolation`'s. The prediction is the thesis's blend (eq. 3.6):
+        The bound is :meth:`own_extrapolation`'s. The prediction is the thesis's blend (eq. 3.6):
         α·(own velocity) + (1 − α)·(its adjacent neighbours' displacement), α = 1/gap."""
-        got = self._own_extrapolation(j, k_end, side)
+        got = self.own_extrapolation(j, k_end, side)
         if got is None:
             return None
         kb, own, bound, _moving = got
@@ -175,7 +175,7 @@ class FragmentLabeller:
         struct = self.pos[kb, j] + np.mean(disp, axis=0) if disp else own
         return alpha * own + (1.0 - alpha) * struct, bound
 
-    def _own_extrapolation(self, j: int, k_end: int, side: int):
+    def own_extrapolation(self, j: int, k_end: int, side: int):
         """Trace j's own nearest labelled sample on `side` (-1 before, +1 after) of frame k_end, moved on to
         k_end by its own velocity alone: (its frame kb, position (3,), bound, whether its velocity was
         known) or None when there is none within PROPOSE_SECONDS. From the last sample and its velocity a
@@ -281,7 +281,7 @@ class FragmentLabeller:
 
     # --- the cost of a pairing ------------------------------------------------------------
 
-    def _evidence(self, t: int):
+    def evidence(self, t: int):
         """Fragment t's points x (n, 3) at its evidence frames (n,), which traces are labelled there (n, R)
         and its chords to them (n, R), NaN where none. Kept while :meth:`propose` weighs t for several
         traces (nothing is labelled meanwhile)."""
@@ -320,7 +320,7 @@ class FragmentLabeller:
         reach of t), the set of those (else an empty set)."""
         tl = self.tl
         f0, f1 = int(tl.first[t]), int(tl.last[t])
-        x, frames, held_all, chord = self._evidence(t)
+        x, frames, held_all, chord = self.evidence(t)
         n = len(x)
         limit = np.abs(self.arc - self.arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
         with np.errstate(invalid="ignore"):

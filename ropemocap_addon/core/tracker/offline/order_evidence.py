@@ -27,17 +27,17 @@ from ..chain import END_TIE_M, chain_order_from_distances, orient_high_end_first
 def own_motion_marker(lab, t: int, j: int) -> bool:
     """Whether fragment t is trace j's marker by j's own motion alone: at t's first (last) frame, j's
     labelled sample just before (after) it, moved on by its own velocity, puts it within a bound
-    (marker noise + ½·a_max·gap², FragmentLabeller._own_extrapolation) under half j's spacing, and no
+    (marker noise + ½·a_max·gap², FragmentLabeller.own_extrapolation) under half j's spacing, and no
     other point of that frame is as near."""
     tl = lab.tl
     for side, k in ((-1, int(tl.first[t])), (1, int(tl.last[t]))):
-        got = lab._own_extrapolation(j, k, side)
+        got = lab.own_extrapolation(j, k, side)
         if got is None:
             continue
         _kb, guess, bound, moving = got
         if not moving or bound >= 0.5 * lab.spacing[j]:
             continue
-        x = lab.points[tl.order[int(tl.start[t]) + (k - int(tl.first[t]))]].astype(np.float64)
+        x = tl.positions(lab.points, [t], [k])[0, 0]
         if np.sqrt(np.sum((x - guess) ** 2)) > bound:
             continue
         frame = lab.points[lab.offsets[k]:lab.offsets[k + 1]].astype(np.float64)
@@ -57,7 +57,7 @@ def refused_chords(lab) -> np.ndarray:
         f0, f1 = int(lab.tl.first[t]), int(lab.tl.last[t])
         if lab.label[t] >= 0 or (lab.occ[f0:f1 + 1, j] >= 0).any() or not own_motion_marker(lab, t, j):
             continue
-        _x, _frames, _held, chord = lab._evidence(t)
+        _x, _frames, _held, chord = lab.evidence(t)
         longest = np.max(np.where(np.isfinite(chord), chord, -np.inf), axis=0) - lab.noise  # (R,)
         longest[j] = 0.0
         chords[j] = np.maximum(chords[j], longest)
