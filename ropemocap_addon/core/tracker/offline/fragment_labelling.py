@@ -62,12 +62,50 @@ MAX_DISPLACED = 3
 #: fragments this far (in seconds) before or after a labelled one are proposed as its continuation, and a
 #: trace's own samples this far away still bear on where it is
 PROPOSE_SECONDS = 0.5
+#: traces that fit one word of FragmentLabeller.held_bits: its highest bit is found through float64, exact below 2**53
+MAX_BIT_TRACES = 53
 #: where the whole rope was lost, it is picked up again as a chain at most this many times
 MAX_REACQUIRED = 50
 #: a chain picked up again may pass over at most this many traces in a row hidden at its frame
 REACQUIRE_SKIP = 2
 #: frames of one stretch looked at for the chain per attempt (the next attempt goes on from there)
 REACQUIRE_TRIES = 64
+
+
+def _sides_of_held(held: np.ndarray, j: int):
+    """FragmentLabeller._sides from (n, R) bool `held` (which traces are labelled at each frame)."""
+    n_traces = held.shape[1]
+    ar = np.arange(n_traces)
+    below = np.where(held & (ar < j)[None, :], ar[None, :], -1)
+    l1 = below.max(axis=1)
+    l2 = np.where(ar[None, :] < l1[:, None], below, -1).max(axis=1)
+    above = np.where(held & (ar > j)[None, :], ar[None, :], n_traces)
+    r1 = above.min(axis=1)
+    r2 = np.where(ar[None, :] > r1[:, None], above, n_traces).min(axis=1)
+    r1 = np.where(r1 < n_traces, r1, -1)
+    r2 = np.where(r2 < n_traces, r2, -1)
+    return l1, l2, r1, r2
+
+
+def _median(values: np.ndarray) -> float:
+    """np.median of a 1-D float array without NaN, by one partition (np.median's own general path
+    costs more than the partition on the few dozen values a pairing is judged on)."""
+    half = len(values) // 2
+    if len(values) % 2:
+        return np.partition(values, half)[half]
+    part = np.partition(values, [half - 1, half])
+    return (part[half - 1] + part[half]) / 2.0
+
+
+def _highest_bit(words: np.ndarray) -> np.ndarray:
+    """(n,) int64 the index of each word's highest set bit, -1 for 0 (words below 2**53, exact in float64:
+    frexp's exponent of 2**k is k + 1, of 0 is 0)."""
+    return np.frexp(words.astype(np.float64))[1].astype(np.int64) - 1
+
+
+def _lowest_bit(words: np.ndarray) -> np.ndarray:
+    """(n,) int64 the index of each word's lowest set bit, -1 for 0."""
+    return _highest_bit(words & -words)
 
 
 class FragmentLabeller:
@@ -89,6 +127,10 @@ class FragmentLabeller:
         self.spacing = np.minimum(np.concatenate(([np.inf], self.rest)), np.concatenate((self.rest, [np.inf])))
         self.init_points = np.asarray(init_points, dtype=np.int64)
         self.occ = np.full((self.n_frames, self.n_traces), -1, dtype=np.int32)
+        # (F,) int64 bit j set where trace j holds a fragment: occ >= 0 as one word a frame, so that the
+        # nearest labelled traces beside one are found by bit arithmetic (:meth:`_sides`), not over (n, R)
+        # (a rope of more traces than an int64 has bits keeps to the (n, R) search)
+        self.held_bits = np.zeros(self.n_frames, dtype=np.int64) if self.n_traces <= MAX_BIT_TRACES else None
         self.pos = np.full((self.n_frames, self.n_traces, 3), np.nan)
         self.label = np.full(tracklets.n_tracklets, -1, dtype=np.int32)
         self.seed = np.zeros(tracklets.n_tracklets, dtype=bool)  # the selection's fragments: never let go
@@ -97,6 +139,8 @@ class FragmentLabeller:
         self.tol = res.units(res.spacing_tol_m)
         self.noise = res.units(res.spacing_tol_m)  # the floor of every bound: a marker's width, merges
         self.gamma_max = max(self.noise, res.units(res.gamma_max_m))
+        # (R, R) the rope's reach between two traces: no chord between their markers is longer
+        self.reach = np.abs(self.arc[:, None] - self.arc[None, :]) * (1.0 + self.stretch) + self.tol
         self.accel = res.units(ROPE_ACCEL_MAX) / (res.fps * res.fps)  # file units per frame²
         self.speed = res.units(ROPE_SPEED_MAX) / res.fps  # file units per frame
         self.propose_frames = max(1, round(PROPOSE_SECONDS * res.fps))
@@ -125,6 +169,8 @@ class FragmentLabeller:
         """Trace j holds fragment t for its whole life."""
         f0, f1 = int(self.tl.first[t]), int(self.tl.last[t])
         self.occ[f0:f1 + 1, j] = t
+        if self.held_bits is not None:
+            self.held_bits[f0:f1 + 1] |= np.int64(1) << j
         self.pos[f0:f1 + 1, j] = self.path(t)
         self.label[t] = j
         i = bisect.bisect(self.firsts[j], f0)
@@ -136,6 +182,8 @@ class FragmentLabeller:
         j = int(self.label[t])
         f0, f1 = int(self.tl.first[t]), int(self.tl.last[t])
         self.occ[f0:f1 + 1, j] = -1
+        if self.held_bits is not None:
+            self.held_bits[f0:f1 + 1] &= ~(np.int64(1) << j)
         self.pos[f0:f1 + 1, j] = np.nan
         self.label[t] = -1
         i = self.firsts[j].index(f0)
@@ -146,16 +194,15 @@ class FragmentLabeller:
     def _sides(self, j: int, frames: np.ndarray):
         """Per frame of `frames` (n,), the two nearest labelled traces below j and the two above:
         (l1, l2, r1, r2), each (n,) int64, -1 where there is none."""
-        held = self.occ[frames] >= 0  # (n, R)
-        ar = np.arange(self.n_traces)
-        below = np.where(held & (ar < j)[None, :], ar[None, :], -1)
-        l1 = below.max(axis=1)
-        l2 = np.where(ar[None, :] < l1[:, None], below, -1).max(axis=1)
-        above = np.where(held & (ar > j)[None, :], ar[None, :], self.n_traces)
-        r1 = above.min(axis=1)
-        r2 = np.where(ar[None, :] > r1[:, None], above, self.n_traces).min(axis=1)
-        r1 = np.where(r1 < self.n_traces, r1, -1)
-        r2 = np.where(r2 < self.n_traces, r2, -1)
+        if self.held_bits is None:
+            return _sides_of_held(self.occ[frames] >= 0, j)
+        bits = self.held_bits[frames]
+        below = bits & ((np.int64(1) << j) - 1)
+        l1 = _highest_bit(below)
+        l2 = _highest_bit(below & ~np.left_shift(np.int64(1), np.maximum(l1, 0)))  # l1 < 0: below is 0
+        above = bits & ~((np.int64(1) << (j + 1)) - 1)
+        r1 = _lowest_bit(above)
+        r2 = _lowest_bit(above & (above - 1))  # the lowest bit cleared
         return l1, l2, r1, r2
 
     def _own_motion(self, j: int, k_end: int, side: int):
@@ -172,7 +219,7 @@ class FragmentLabeller:
         disp = [self.pos[k_end, n] - self.pos[kb, n] for n in (j - 1, j + 1)
                 if 0 <= n < self.n_traces and self.occ[kb, n] >= 0 and self.occ[k_end, n] >= 0]
         alpha = 1.0 / max(gap, 1)
-        struct = self.pos[kb, j] + np.mean(disp, axis=0) if disp else own
+        struct = self.pos[kb, j] + sum(disp[1:], disp[0]) / len(disp) if disp else own  # (np.mean's sum, cheaper)
         return alpha * own + (1.0 - alpha) * struct, bound
 
     def own_extrapolation(self, j: int, k_end: int, side: int):
@@ -229,6 +276,12 @@ class FragmentLabeller:
         * at the first and last of `frames`, j's own samples before and after (:meth:`_own_motion`), and
           over all frames the line between them where there are both (:meth:`_between_own`).
         """
+        return self._predict_segments(j, frames, np.array([0, len(frames)]))
+
+    def _predict_segments(self, j: int, frames: np.ndarray, bounds: np.ndarray):
+        """:meth:`predict` of trace j for several fragments at once: `frames` (n,) their frames one after
+        the other, fragment i's at bounds[i]:bounds[i + 1] (each increasing). The sources that do not
+        depend on where a fragment begins and ends are computed for all frames in one go."""
         n = len(frames)
         rows = frames
         l1, l2, r1, r2 = self._sides(j, frames)
@@ -236,10 +289,10 @@ class FragmentLabeller:
         prec = np.zeros(n)
         acc = np.zeros((n, 3))
 
-        def add(mask, mean, scale):
+        def add(mask, mean, scale, sl=slice(None)):
             w = np.where(mask, 1.0 / np.maximum(scale, 1e-9) ** 2, 0.0)
-            acc[:] += np.where(mask[:, None], mean, 0.0) * w[:, None]
-            prec[:] += w
+            acc[sl] += np.where(mask[:, None], mean, 0.0) * w[:, None]
+            prec[sl] += w
 
         xl1, xl2 = pos[rows, np.maximum(l1, 0)], pos[rows, np.maximum(l2, 0)]
         xr1, xr2 = pos[rows, np.maximum(r1, 0)], pos[rows, np.maximum(r2, 0)]
@@ -265,18 +318,20 @@ class FragmentLabeller:
             # its slack there (as for the bracket) widens the bound in proportion
             slack_back = np.sqrt(np.maximum(back ** 2 - nd ** 2, 0.0))
             add(one, mean, self.noise + BEND * out + slack_back * out / np.where(back > 0, back, 1.0))
-        between = self._between_own(j, frames)
-        if between is not None:
-            add(np.ones(n, dtype=bool), *between)
-        for side, k in ((-1, 0), (1, n - 1)):
-            own = self._own_motion(j, int(frames[k]), side)
-            if own is not None:
-                m = np.zeros(n, dtype=bool)
-                m[k] = True
-                add(m, np.broadcast_to(own[0], (n, 3)), np.full(n, own[1]))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean = acc / prec[:, None]
-            scale = np.where(prec > 0, 1.0 / np.sqrt(prec), np.inf)
+        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+            between = self._between_own(j, frames[a:b])
+            if between is not None:
+                add(np.ones(b - a, dtype=bool), *between, sl=slice(a, b))
+            for side, k in ((-1, a), (1, b - 1)):
+                own = self._own_motion(j, int(frames[k]), side)
+                if own is not None:  # add() at the one frame k
+                    bound = max(own[1], 1e-9)
+                    w = 1.0 / (bound * bound)
+                    acc[k] += own[0] * w
+                    prec[k] += w
+        known = prec > 0
+        mean = np.divide(acc, prec[:, None], out=np.full((n, 3), np.nan), where=known[:, None])
+        scale = np.divide(1.0, np.sqrt(prec), out=np.full(n, np.inf), where=known)
         return mean, scale
 
     # --- the cost of a pairing ------------------------------------------------------------
@@ -285,19 +340,24 @@ class FragmentLabeller:
         """Fragment t's points x (n, 3) at its evidence frames (n,), which traces are labelled there (n, R)
         and its chords to them (n, R), NaN where none. Kept while :meth:`propose` weighs t for several
         traces (nothing is labelled meanwhile)."""
-        got = self._evidence_cache.get(t) if self._keep_evidence else None
-        if got is None:
+        return self.evidence_many([t])[0]
+
+    def evidence_many(self, fragments: list) -> list:
+        """[:meth:`evidence` (t) for t in fragments], those not kept computed together."""
+        cache = self._evidence_cache if self._keep_evidence else {}
+        missing = list(dict.fromkeys(t for t in fragments if t not in cache))
+        if missing:
             tl = self.tl
-            f0 = int(tl.first[t])
-            pick = self._evidence_frames(int(tl.last[t]) - f0 + 1)
-            x = self.points[tl.order[int(tl.start[t]) + pick]].astype(np.float64)
-            frames = f0 + pick
+            picks = [self._evidence_frames(int(tl.last[t]) - int(tl.first[t]) + 1) for t in missing]
+            bounds = np.concatenate(([0], np.cumsum([len(p) for p in picks])))
+            frames = np.concatenate([int(tl.first[t]) + p for t, p in zip(missing, picks, strict=True)])
+            index = np.concatenate([int(tl.start[t]) + p for t, p in zip(missing, picks, strict=True)])
+            x = self.points[tl.order[index]].astype(np.float64)
             held_all = self.occ[frames] >= 0
             chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))
-            got = (x, frames, held_all, chord)
-            if self._keep_evidence:
-                self._evidence_cache[t] = got
-        return got
+            for t, a, b in zip(missing, bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+                cache[t] = (x[a:b], frames[a:b], held_all[a:b], chord[a:b])
+        return [cache[t] for t in fragments]
 
     def _evidence_frames(self, n: int) -> np.ndarray:
         """The frames (offsets into a fragment of n frames) it is judged on: all, or EVIDENCE_FRAMES spread
@@ -318,52 +378,97 @@ class FragmentLabeller:
         """(cost or None, obstacles): trace j taking fragment t as things stand; when it is not admissible
         only because of labelled fragments in its way (holding trace j in t's frames, or out of the rope's
         reach of t), the set of those (else an empty set)."""
+        return self.evaluate_many([(t, j)])[0]
+
+    def evaluate_many(self, pairs: list) -> list:
+        """[:meth:`evaluate` (t, j) for (t, j) in pairs] as things stand (nothing is labelled meanwhile); the
+        fragments weighed for one trace are judged together (one rope prediction over all their frames)."""
+        out = [None] * len(pairs)
+        by_trace: dict = {}
+        for i, (_t, j) in enumerate(pairs):
+            by_trace.setdefault(j, []).append(i)
+        for j, which in by_trace.items():
+            for i, got in zip(which, self._evaluate_for_trace(j, [pairs[i][0] for i in which]), strict=True):
+                out[i] = got
+        return out
+
+    def _evaluate_for_trace(self, j: int, fragments: list) -> list:
+        """[:meth:`evaluate` (t, j) for t in fragments]."""
         tl = self.tl
-        f0, f1 = int(tl.first[t]), int(tl.last[t])
-        x, frames, held_all, chord = self.evidence(t)
-        n = len(x)
-        limit = np.abs(self.arc - self.arc[j]) * (1.0 + self.stretch) + self.tol  # (R,)
-        with np.errstate(invalid="ignore"):
-            viol = held_all & (chord > limit[None, :])
-        held = self.occ[f0:f1 + 1, j]
-        if (held >= 0).any():
-            # in the way on trace j itself: worth letting go only if t keeps the reach of the others
-            viol[:, j] = False
-            if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
-                return None, set()
-            return None, set(np.unique(held[held >= 0]).tolist())
-        if np.count_nonzero(viol.any(axis=1)) > int(VIOLATION_SHARE * n):
-            self.reach_refused.add((t, j))
-            fr, tr = np.nonzero(viol)
-            return None, set(self.occ[frames[fr], tr].tolist())
-        mean, scale = self.predict(j, frames)
+        evidence = self.evidence_many(fragments)
+        lengths = np.array([len(e[0]) for e in evidence])
+        bounds = np.concatenate(([0], np.cumsum(lengths)))
+        held_all = np.concatenate([e[2] for e in evidence])
+        chord = np.concatenate([e[3] for e in evidence])
+        viol = held_all & (chord > self.reach[j][None, :])  # (a NaN chord, where none is held, compares False)
+        broken = np.add.reduceat(viol.any(axis=1).astype(np.int64), bounds[:-1])  # frames breaking the reach
+        viol_other = viol.copy()
+        viol_other[:, j] = False
+        broken_other = np.add.reduceat(viol_other.any(axis=1).astype(np.int64), bounds[:-1])  # not by j's own
+        results: list = [None] * len(fragments)
+        judged = []  # the fragments that keep within the rope's reach: judged on the rope's prediction
+        for i, t in enumerate(fragments):
+            allowed = int(VIOLATION_SHARE * lengths[i])
+            in_way = self._held_on(j, int(tl.first[t]), int(tl.last[t]))
+            if in_way:
+                # in the way on trace j itself: worth letting go only if t keeps the reach of the others
+                results[i] = (None, set()) if broken_other[i] > allowed else (None, set(in_way))
+            elif broken[i] > allowed:
+                self.reach_refused.add((t, j))
+                fr, tr = np.nonzero(viol[bounds[i]:bounds[i + 1]])
+                results[i] = (None, set(self.occ[evidence[i][1][fr], tr].tolist()))
+            else:
+                judged.append(i)
+        if not judged:
+            return results
+        frames = np.concatenate([evidence[i][1] for i in judged])
+        x = np.concatenate([evidence[i][0] for i in judged])
+        seg = np.concatenate(([0], np.cumsum(lengths[judged])))
+        mean, scale = self._predict_segments(j, frames, seg)
         decisive = scale < DECISIVE * self.spacing[j]
-        if not decisive.any():
-            return None, set()
-        miss = np.sqrt(np.sum((x[decisive] - mean[decisive]) ** 2, axis=1)) / scale[decisive]
-        fit = float(np.median(miss))  # where the rope decides, t is there in most frames
-        if fit > GATE:
-            return None, set()
-        return fit + SHORT_COST / np.count_nonzero(decisive), set()
+        miss = np.sqrt(np.sum((x - mean) ** 2, axis=1)) / scale
+        for i, a, b in zip(judged, seg[:-1].tolist(), seg[1:].tolist(), strict=True):
+            dec = decisive[a:b]
+            n_dec = np.count_nonzero(dec)
+            if not n_dec:
+                results[i] = (None, set())
+                continue
+            fit = float(_median(miss[a:b][dec]))  # where the rope decides, t is there in most frames
+            results[i] = (None, set()) if fit > GATE else (fit + SHORT_COST / n_dec, set())
+        return results
+
+    def _held_on(self, j: int, f0: int, f1: int) -> list:
+        """The fragments trace j holds in frames f0..f1 (its labelled fragments never overlap in time, so
+        their lasts are in the order of their firsts)."""
+        firsts, lasts = self.firsts[j], self.lasts[j]
+        i = bisect.bisect_right(firsts, f1) - 1
+        held = []
+        while i >= 0 and lasts[i] >= f0:
+            held.append(int(self.occ[firsts[i], j]))
+            i -= 1
+        return held
 
     def displacing_cost(self, t: int, j: int, obstacles: tuple) -> float | None:
         """The cost of trace j taking fragment t once `obstacles` (labelled fragments) are let go, when that
         is lower by DISPLACE_MARGIN than each obstacle's own cost without t (each would have come after t,
         had t been seen first); else None."""
+        return self.displacing_costs(obstacles, [(t, j)])[0]
+
+    def displacing_costs(self, obstacles: tuple, pairs: list) -> list:
+        """[:meth:`displacing_cost` (t, j, obstacles) for (t, j) in pairs], the obstacles let go once for all."""
         was = [(o, int(self.label[o])) for o in obstacles]
         keep, self._keep_evidence = self._keep_evidence, False  # what is labelled changes meanwhile
         for o, _ in was:
             self.release(o)
         try:
-            mine = self.cost(t, j)
-            theirs = [self.cost(o, jo) for o, jo in was] if mine is not None else []
+            mine = [c for c, _obstacles in self.evaluate_many(pairs)]
+            theirs = [self.cost(o, jo) for o, jo in was] if any(c is not None for c in mine) else []
         finally:
             for o, jo in was:
                 self.take(o, jo)
             self._keep_evidence = keep
-        if mine is None or any(c is not None and mine > c - DISPLACE_MARGIN for c in theirs):
-            return None
-        return mine
+        return [None if c is None or any(o is not None and c > o - DISPLACE_MARGIN for o in theirs) else c
+                for c in mine]
 
     # --- growing ------------------------------------------------------------------------
 
@@ -374,15 +479,28 @@ class FragmentLabeller:
     def _consider(self, t: int, j: int):
         """Queue trace j taking fragment t: as things stand, or in place of the one labelled fragment in
         its way when that is the cheaper labelling."""
-        c, obstacles = self.evaluate(t, j)
-        if c is not None:
-            self._push(c, t, j)
-        elif 0 < len(obstacles) <= MAX_DISPLACED and (t, j) not in self.displaced:
-            obstacles = tuple(sorted(obstacles))
-            if not self.seed[list(obstacles)].any():
-                c = self.displacing_cost(t, j, obstacles)
-                if c is not None:
-                    self._push(c, t, j, obstacles)
+        self._consider_all([(t, j)])
+
+    def _consider_all(self, pairs: list):
+        """:meth:`_consider` each of `pairs` in turn. Considering one leaves the labelling as it was (a
+        displacing cost lets go and takes back), so they are judged together: those for one trace in one
+        rope prediction, those in the way of the same labelled fragments with them let go once."""
+        evaluated = self.evaluate_many(pairs)
+        displacing: dict = {}  # obstacles -> indices into pairs
+        for i, ((t, j), (c, obstacles)) in enumerate(zip(pairs, evaluated, strict=True)):
+            if c is None and 0 < len(obstacles) <= MAX_DISPLACED and (t, j) not in self.displaced:
+                obstacles = tuple(sorted(obstacles))
+                if not self.seed[list(obstacles)].any():
+                    displacing.setdefault(obstacles, []).append(i)
+        instead: dict = {}  # index into pairs -> (displacing cost, obstacles)
+        for obstacles, which in displacing.items():
+            costs = self.displacing_costs(obstacles, [pairs[i] for i in which])
+            instead.update((i, (c, obstacles)) for i, c in zip(which, costs, strict=True) if c is not None)
+        for i, ((t, j), (c, _obstacles)) in enumerate(zip(pairs, evaluated, strict=True)):
+            if c is not None:
+                self._push(c, t, j)
+            elif i in instead:
+                self._push(instead[i][0], t, j, instead[i][1])
 
     def propose(self, t: int, j: int):
         """Queue the pairings that fragment t on trace j bears on: unlabelled fragments alive within
@@ -390,8 +508,9 @@ class FragmentLabeller:
         tl = self.tl
         f0, f1 = int(tl.first[t]), int(tl.last[t])
         lo, hi = max(0, f0 - self.propose_frames), min(self.n_frames - 1, f1 + self.propose_frames)
-        cand = np.unique(tl.point_tracklet[self.offsets[lo]:self.offsets[hi + 1]])
-        cand = cand[self.label[cand] < 0]
+        alive = np.zeros(tl.n_tracklets, dtype=bool)  # (the fragments seen then, sorted: np.unique costs a sort)
+        alive[tl.point_tracklet[self.offsets[lo]:self.offsets[hi + 1]]] = True
+        cand = np.flatnonzero(alive & (self.label < 0))
         if len(cand) == 0:
             return
         # near: where the two overlap in time, within two spacings' reach at their first common frame;
@@ -408,15 +527,16 @@ class FragmentLabeller:
         # its continuation on trace j: a fragment that begins (ends) within PROPOSE_SECONDS after (before) it
         follows = (later & (tl.first[cand] - f1 <= self.propose_frames)) | (
             (tl.last[cand] < f0) & (f0 - tl.last[cand] <= self.propose_frames))
+        pairs = []
+        for jj in range(max(0, j - 2), min(self.n_traces, j + 3)):
+            if jj == j:  # bridged within what the marker can move
+                near = follows & (d <= self.gamma_max)
+            else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
+                near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
+            pairs += [(u, jj) for u in cand[near].tolist()]
         self._keep_evidence = True
         try:
-            for jj in range(max(0, j - 2), min(self.n_traces, j + 3)):
-                if jj == j:  # bridged within what the marker can move
-                    near = follows & (d <= self.gamma_max)
-                else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
-                    near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
-                for u in cand[near].tolist():
-                    self._consider(u, jj)
+            self._consider_all(pairs)
         finally:
             self._keep_evidence = False
             self._evidence_cache.clear()
