@@ -34,7 +34,7 @@ def _points_of(session, name):
     return np.flatnonzero(np.asarray(session.fragment_names)[ids] == name)
 
 
-def _claims(session, rope_fragments, trace_observed):
+def _claims(session, rope_fragments, trace_observed, selected=()):
     """point_trace with trace 0 on the named fragments; observed (F, 1) from trace_observed (frames)."""
     res = resolve(TrackParams(), FPS, 1.0, F)
     tracklets = build(session, res.units(res.jump_m))
@@ -43,7 +43,8 @@ def _claims(session, rope_fragments, trace_observed):
         point_trace[_points_of(session, name)] = 0
     observed = np.zeros((F, 1), bool)
     observed[trace_observed, 0] = True
-    return rope_claims_on_character(session.points, session.offsets, tracklets, point_trace, observed, res), \
+    return rope_claims_on_character(session.points, session.offsets, tracklets, point_trace, observed, res,
+                                    selected=selected), \
         tracklets, point_trace, res
 
 
@@ -111,3 +112,15 @@ def test_ribbon_swing_body_marker_ridden_in_a_held_back_gap_stays_off_the_rope()
                                              truth.rope.shape[1])
     err = np.linalg.norm(result.rope[start:start + 100, marker_trace[6]] - truth.rope[start:start + 100, 6], axis=1)
     assert err.max() * session.metres_per_unit < 0.5
+
+
+def test_the_users_selected_fragment_is_never_let_go():
+    """A trace that got nothing but its selected fragment: invented before and after it, the fragment joined on
+    both sides to its own marker's unlabelled fragments, just as a body marker ridden through an occlusion.
+    Unselected, that claim is let go; the user's selection is kept."""
+    session, _ = _take({"M1": (0, 19, ROPE), "M2": (21, 38, ROPE), "M3": (40, 59, ROPE)})
+    flagged, *_ = _claims(session, ["M2"], np.r_[21:39])
+    np.testing.assert_array_equal(np.flatnonzero(flagged), _points_of(session, "M2"))
+    picked = _points_of(session, "M2")[5]
+    flagged, *_ = _claims(session, ["M2"], np.r_[21:39], selected=[picked])
+    assert not flagged.any()

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from test_tracker_default import SPACING, check_labels, rope_names, rope_take, session_of
 
+from ropemocap_addon.core.session import Session
 from ropemocap_addon.core.tracker import RopeSelection, TrackParams, track
 from ropemocap_addon.core.tracker.api import OBSERVED
 from ropemocap_addon.core.tracker.offline.fragment_labelling import FragmentLabeller
@@ -299,3 +300,48 @@ def test_a_rope_in_its_right_order_is_not_read_again():
     r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
     check_labels(s, dense, r)
     assert not any("read again" in n for n in r.notes)
+
+
+def _folded_take(share=None, hidden_s=(0.375, 0.4), fps=120.0):
+    """rope_take (2 s) with marker 5 folded back onto marker 4 through the init window (1 cm beside it, or at
+    `share` of the way from 4 to its place), pulled out to its place over 0.33-0.5 s, and hidden over
+    `hidden_s` (a new fragment after): the fragments the init reads show 4-5 no longer than it is then."""
+    n = int(round(2 * fps))
+    dense = rope_take(n_frames=n, fps=fps)
+    if share is None:
+        folded = dense[:, 4] + np.array([0.01, 0.0, 0.0])
+    else:
+        folded = dense[:, 4] + share * (dense[:, 5] - dense[:, 4])
+    w = np.clip((np.arange(n) / fps - 0.33) / 0.17, 0.0, 1.0)[:, None]
+    dense[:, 5] = (1.0 - w) * folded + w * dense[:, 5]
+    dense[int(round(hidden_s[0] * fps)):int(round(hidden_s[1] * fps)), 5] = np.nan
+    return dense
+
+
+@pytest.mark.parametrize("online", [False, True])
+def test_a_spacing_seen_only_bent_at_init_does_not_lose_the_marker(online):
+    """No taping puts two markers closer than SURELY_BENT of the spacing: the 4-5 chord the init saw is a
+    bend, the median spacing stands for it, and marker 5 is followed once the rope pulls out."""
+    dense = _folded_take()
+    s = session_of(dense)
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0, TrackParams(online=online))
+    check_labels(s, dense, r)
+    assert any("seen only bent" in n for n in r.notes)
+    assert np.mean(r.rope_status[60:, 5] == OBSERVED) > 0.95
+    assert r.rest_spacing[4] == pytest.approx(SPACING, rel=0.1)
+
+
+def test_a_spacing_the_refused_markers_show_longer_is_read_again():
+    """Marker 5 at 70 % of its spacing from marker 4 through the init window (a bend the taping could not
+    tell), then pulled out; hidden one frame, so its next fragment is its trace's by its own motion. That
+    fragment breaks the 4-5 reach the init chord gives and is refused; its chords show the spacing longer,
+    the take is labelled again with it, and marker 5 is followed."""
+    dense = _folded_take(share=0.7, hidden_s=(0.375, 0.38), fps=240.0)  # one frame hidden, at 240 Hz
+    s = Session.from_dense(dense, names=[f"m{i}" for i in range(dense.shape[1])], fps=240.0, units="m",
+                           up_axis="Y")
+    r = track(s, RopeSelection(kind="ids", names=rope_names()), 0)
+    check_labels(s, dense, r)
+    assert not any("seen only bent" in n for n in r.notes)
+    assert any("rest spacing read again" in n for n in r.notes)
+    assert np.mean(r.rope_status[60:, 5] == OBSERVED) > 0.95
+    assert r.rest_spacing[4] == pytest.approx(SPACING, rel=0.1)

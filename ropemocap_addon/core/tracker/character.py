@@ -155,9 +155,11 @@ def _pieces(points, offsets, tracklets: Tracklets, label_sorted: np.ndarray, eve
 
 
 def rope_claims_on_character(points, offsets, tracklets: Tracklets, point_trace: np.ndarray, observed: np.ndarray,
-                             res) -> np.ndarray:
+                             res, selected=()) -> np.ndarray:
     """(N,) bool: the rope-claimed points that are a character marker's. observed: (F, R) bool, the
-    rope's observed samples.
+    rope's observed samples. selected: the point indices the user selected as the rope; a piece holding
+    one is the rope's whatever its joins (where the labelling took nothing else for a trace, its selected
+    fragment is joined on both sides to its own marker's unlabelled pieces, which look like a body marker's).
 
     Every run of one label (a trace, or none) within a tracklet is a piece; pieces join as
     :func:`link_character` joins the character's, whatever their label, one to one, the nearest
@@ -198,8 +200,11 @@ def rope_claims_on_character(points, offsets, tracklets: Tracklets, point_trace:
     n_frames = observed.shape[0]
     both &= (f_first == 0) | ~observed[np.maximum(f_first - 1, 0), trace]
     both &= (f_last == n_frames - 1) | ~observed[np.minimum(f_last + 1, n_frames - 1), trace]
+    selected = np.asarray(selected, dtype=np.int64)
     for p in np.flatnonzero(both).tolist():
-        out[order[p_first[p]:p_last[p] + 1]] = True
+        piece = order[p_first[p]:p_last[p] + 1]
+        if not np.isin(piece, selected).any():
+            out[piece] = True
     return out
 
 

@@ -164,7 +164,23 @@ def _in_order(init_points, window_points, window_positions, longest, notes, orde
     # are lower bounds of the rope between the two
     seen = _rest_from_window(idx, pos, pos[0], notes, metres_per_unit, bent_fraction=None)
     rest = np.maximum(seen, np.diagonal(longest, 1))
+    # ... but no taping puts two markers closer than SURELY_BENT of the spacing: a chord shorter than that
+    # was bent all along, and as the gate of the rope's reach it would refuse the marker once the rope
+    # pulls out; the median spacing stands for it (the tracking lengthens it where it sees more)
+    typical = float(np.median(rest)) if len(rest) else 0.0
+    bent = rest < SURELY_BENT * typical
+    if bent.any():
+        rest = np.where(bent, typical, rest)
+        note = (f"init: {int(bent.sum())} spacing(s) under {SURELY_BENT:.0%} of the median seen only bent "
+                f"(taken as the median, {typical * metres_per_unit:.3f} m)")
+        notes = notes + [note] if note not in notes else notes
     return InitResult(init_points[order], idx, pos, pos.mean(axis=0), rest, notes, longest)
+
+
+#: how unevenly a rope is taped: each marker within this share of the spacing of its even place ...
+TAPING_IRREGULARITY = 0.2
+#: ... so no two neighbours are closer than this share of the spacing
+SURELY_BENT = 1.0 - 2.0 * TAPING_IRREGULARITY
 
 
 def order_from_motion(session, tracklets, init_points: np.ndarray, k0: int):

@@ -63,8 +63,13 @@ def _track_fragments(session, tracklets, init, res, arrays, k0, progress):
     kept = init
     for _ in range(REORDER_ROUNDS):
         order, longest = order_with_refusals(lab, kept, session)
+        what = "rope order"
         if order is None:
-            break
+            # the order stands; its rest spacings are lower bounds the labelling gated the reach with, and
+            # the refused markers may show a link longer than that (their chords are less the marker noise)
+            if not np.any(np.diagonal(longest, 1) > kept.rest_spacing):
+                break
+            order, what = np.arange(len(kept.init_points)), "rest spacing"
         other = dataclasses.replace(kept, longest=longest).reordered(order, session.metres_per_unit)
         arrays.reset(0, session.n_frames)
         lab_other = _label(session, tracklets, other, res, arrays, tick)
@@ -72,7 +77,7 @@ def _track_fragments(session, tracklets, init, res, arrays, k0, progress):
             arrays.reset(0, session.n_frames)
             lab.write(arrays)
             break
-        note = ("init: rope order read again from the markers the labelling refused in the order before "
+        note = (f"init: {what} read again from the markers the labelling refused before "
                 "(it labels more of the take)")
         if note not in other.notes:
             other.notes.append(note)

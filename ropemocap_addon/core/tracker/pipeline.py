@@ -60,7 +60,7 @@ def track(session, selection: RopeSelection, init_frame: int, params: TrackParam
         # offline, a claim's whole history is known: a body marker the rope rode through an occlusion
         t = time.perf_counter()
         on_character = rope_claims_on_character(session.points, session.offsets, tracklets, arrays.point_trace,
-                                                arrays.status == OBSERVED, res)
+                                                arrays.status == OBSERVED, res, selected=init.init_points)
         released = np.flatnonzero(on_character)
         arrays.release_points(released, session.offsets)
         if len(released):
