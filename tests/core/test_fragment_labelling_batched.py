@@ -1,5 +1,5 @@
-"""The fragment labeller judges the pairings one labelled fragment bears on together (one rope prediction per
-trace over all their frames, the obstacles in their way let go once per group, the nearest labelled traces
+"""The fragment labeller judges the pairings one labelled fragment bears on together (one rope prediction over
+all their frames, the obstacles in their way let go once per group, the nearest labelled traces
 found by bit arithmetic). Judged together or one by one, every pairing must come out the same."""
 
 import numpy as np
@@ -69,12 +69,12 @@ def test_the_nearest_labelled_traces_by_bits_are_those_of_the_held_matrix(monkey
         want = fl._sides_of_held(self.occ[frames] >= 0, j)
         for a, b in zip(got, want, strict=True):
             np.testing.assert_array_equal(a, b)
-        asked[0] += 1
+        asked[0] += len(frames)
         return got
 
     monkeypatch.setattr(fl.FragmentLabeller, "_sides", checked)
     _track_take(seconds=4.0, seed=2)
-    assert asked[0] > 50
+    assert asked[0] > 1000  # frames asked about
 
 
 @pytest.mark.parametrize("n_traces", [3, 24, fl.MAX_BIT_TRACES])

@@ -72,14 +72,16 @@ REACQUIRE_SKIP = 2
 REACQUIRE_TRIES = 64
 
 
-def _sides_of_held(held: np.ndarray, j: int):
-    """FragmentLabeller._sides from (n, R) bool `held` (which traces are labelled at each frame)."""
+def _sides_of_held(held: np.ndarray, j):
+    """FragmentLabeller._sides from (n, R) bool `held` (which traces are labelled at each frame) and the trace
+    j, one for all frames or (n,) one a frame."""
     n_traces = held.shape[1]
     ar = np.arange(n_traces)
-    below = np.where(held & (ar < j)[None, :], ar[None, :], -1)
+    j = np.asarray(j).reshape(-1, 1)
+    below = np.where(held & (ar[None, :] < j), ar[None, :], -1)
     l1 = below.max(axis=1)
     l2 = np.where(ar[None, :] < l1[:, None], below, -1).max(axis=1)
-    above = np.where(held & (ar > j)[None, :], ar[None, :], n_traces)
+    above = np.where(held & (ar[None, :] > j), ar[None, :], n_traces)
     r1 = above.min(axis=1)
     r2 = np.where(ar[None, :] > r1[:, None], above, n_traces).min(axis=1)
     r1 = np.where(r1 < n_traces, r1, -1)
@@ -191,9 +193,9 @@ class FragmentLabeller:
 
     # --- the rope's prediction of a trace -----------------------------------------------------
 
-    def _sides(self, j: int, frames: np.ndarray):
+    def _sides(self, j, frames: np.ndarray):
         """Per frame of `frames` (n,), the two nearest labelled traces below j and the two above:
-        (l1, l2, r1, r2), each (n,) int64, -1 where there is none."""
+        (l1, l2, r1, r2), each (n,) int64, -1 where there is none. j: one trace, or (n,) one a frame."""
         if self.held_bits is None:
             return _sides_of_held(self.occ[frames] >= 0, j)
         bits = self.held_bits[frames]
@@ -276,14 +278,15 @@ class FragmentLabeller:
         * at the first and last of `frames`, j's own samples before and after (:meth:`_own_motion`), and
           over all frames the line between them where there are both (:meth:`_between_own`).
         """
-        return self._predict_segments(j, frames, np.array([0, len(frames)]))
+        return self._predict_segments([j], frames, np.array([0, len(frames)]))
 
-    def _predict_segments(self, j: int, frames: np.ndarray, bounds: np.ndarray):
-        """:meth:`predict` of trace j for several fragments at once: `frames` (n,) their frames one after
-        the other, fragment i's at bounds[i]:bounds[i + 1] (each increasing). The sources that do not
-        depend on where a fragment begins and ends are computed for all frames in one go."""
+    def _predict_segments(self, traces: list, frames: np.ndarray, bounds: np.ndarray):
+        """:meth:`predict` of several (trace, fragment) pairings at once: pairing i's trace traces[i] at
+        frames[bounds[i]:bounds[i + 1]] (each increasing). The sources that do not depend on where a
+        fragment begins and ends are computed for all frames in one go."""
         n = len(frames)
         rows = frames
+        j = np.repeat(np.asarray(traces, dtype=np.int64), np.diff(bounds))  # (n,) the trace at each row
         l1, l2, r1, r2 = self._sides(j, frames)
         arc, pos = self.arc, self.pos
         prec = np.zeros(n)
@@ -318,12 +321,12 @@ class FragmentLabeller:
             # its slack there (as for the bracket) widens the bound in proportion
             slack_back = np.sqrt(np.maximum(back ** 2 - nd ** 2, 0.0))
             add(one, mean, self.noise + BEND * out + slack_back * out / np.where(back > 0, back, 1.0))
-        for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-            between = self._between_own(j, frames[a:b])
+        for jj, a, b in zip(traces, bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+            between = self._between_own(jj, frames[a:b])
             if between is not None:
                 add(np.ones(b - a, dtype=bool), *between, sl=slice(a, b))
             for side, k in ((-1, a), (1, b - 1)):
-                own = self._own_motion(j, int(frames[k]), side)
+                own = self._own_motion(jj, int(frames[k]), side)
                 if own is not None:  # add() at the one frame k
                     bound = max(own[1], 1e-9)
                     w = 1.0 / (bound * bound)
@@ -381,33 +384,26 @@ class FragmentLabeller:
         return self.evaluate_many([(t, j)])[0]
 
     def evaluate_many(self, pairs: list) -> list:
-        """[:meth:`evaluate` (t, j) for (t, j) in pairs] as things stand (nothing is labelled meanwhile); the
-        fragments weighed for one trace are judged together (one rope prediction over all their frames)."""
-        out = [None] * len(pairs)
-        by_trace: dict = {}
-        for i, (_t, j) in enumerate(pairs):
-            by_trace.setdefault(j, []).append(i)
-        for j, which in by_trace.items():
-            for i, got in zip(which, self._evaluate_for_trace(j, [pairs[i][0] for i in which]), strict=True):
-                out[i] = got
-        return out
-
-    def _evaluate_for_trace(self, j: int, fragments: list) -> list:
-        """[:meth:`evaluate` (t, j) for t in fragments]."""
+        """[:meth:`evaluate` (t, j) for (t, j) in pairs] as things stand (nothing is labelled meanwhile), in
+        one rope prediction over all their frames."""
+        if not pairs:
+            return []
         tl = self.tl
+        fragments = [t for t, _j in pairs]
+        traces = np.array([j for _t, j in pairs], dtype=np.int64)
         evidence = self.evidence_many(fragments)
         lengths = np.array([len(e[0]) for e in evidence])
         bounds = np.concatenate(([0], np.cumsum(lengths)))
+        row_trace = np.repeat(traces, lengths)  # (n,)
         held_all = np.concatenate([e[2] for e in evidence])
         chord = np.concatenate([e[3] for e in evidence])
-        viol = held_all & (chord > self.reach[j][None, :])  # (a NaN chord, where none is held, compares False)
+        viol = held_all & (chord > self.reach[row_trace])  # (a NaN chord, where none is held, compares False)
         broken = np.add.reduceat(viol.any(axis=1).astype(np.int64), bounds[:-1])  # frames breaking the reach
-        viol_other = viol.copy()
-        viol_other[:, j] = False
-        broken_other = np.add.reduceat(viol_other.any(axis=1).astype(np.int64), bounds[:-1])  # not by j's own
-        results: list = [None] * len(fragments)
-        judged = []  # the fragments that keep within the rope's reach: judged on the rope's prediction
-        for i, t in enumerate(fragments):
+        viol_other = viol & (np.arange(self.n_traces)[None, :] != row_trace[:, None])  # ... not by j's own
+        broken_other = np.add.reduceat(viol_other.any(axis=1).astype(np.int64), bounds[:-1])
+        results: list = [None] * len(pairs)
+        judged = []  # the pairings that keep within the rope's reach: judged on the rope's prediction
+        for i, (t, j) in enumerate(pairs):
             allowed = int(VIOLATION_SHARE * lengths[i])
             in_way = self._held_on(j, int(tl.first[t]), int(tl.last[t]))
             if in_way:
@@ -424,8 +420,8 @@ class FragmentLabeller:
         frames = np.concatenate([evidence[i][1] for i in judged])
         x = np.concatenate([evidence[i][0] for i in judged])
         seg = np.concatenate(([0], np.cumsum(lengths[judged])))
-        mean, scale = self._predict_segments(j, frames, seg)
-        decisive = scale < DECISIVE * self.spacing[j]
+        mean, scale = self._predict_segments(traces[judged].tolist(), frames, seg)
+        decisive = scale < DECISIVE * self.spacing[np.repeat(traces[judged], lengths[judged])]
         miss = np.sqrt(np.sum((x - mean) ** 2, axis=1)) / scale
         for i, a, b in zip(judged, seg[:-1].tolist(), seg[1:].tolist(), strict=True):
             dec = decisive[a:b]
@@ -483,8 +479,8 @@ class FragmentLabeller:
 
     def _consider_all(self, pairs: list):
         """:meth:`_consider` each of `pairs` in turn. Considering one leaves the labelling as it was (a
-        displacing cost lets go and takes back), so they are judged together: those for one trace in one
-        rope prediction, those in the way of the same labelled fragments with them let go once."""
+        displacing cost lets go and takes back), so they are judged together: all in one rope prediction,
+        those in the way of the same labelled fragments with them let go once."""
         evaluated = self.evaluate_many(pairs)
         displacing: dict = {}  # obstacles -> indices into pairs
         for i, ((t, j), (c, obstacles)) in enumerate(zip(pairs, evaluated, strict=True)):
