@@ -146,6 +146,9 @@ class FragmentLabeller:
         self.accel = res.units(ROPE_ACCEL_MAX) / (res.fps * res.fps)  # file units per frame²
         self.speed = res.units(ROPE_SPEED_MAX) / res.fps  # file units per frame
         self.propose_frames = max(1, round(PROPOSE_SECONDS * res.fps))
+        # each fragment's first and last frame and start in tl.order, as Python ints for the per-fragment loops
+        self._first, self._last = tracklets.first.tolist(), tracklets.last.tolist()
+        self._start = tracklets.start.tolist()
         # per trace, its labelled fragments' first and last frames, sorted by first
         self.firsts = [[] for _ in range(self.n_traces)]
         self.lasts = [[] for _ in range(self.n_traces)]
@@ -350,12 +353,12 @@ class FragmentLabeller:
         cache = self._evidence_cache if self._keep_evidence else {}
         missing = list(dict.fromkeys(t for t in fragments if t not in cache))
         if missing:
-            tl = self.tl
-            picks = [self._evidence_frames(int(tl.last[t]) - int(tl.first[t]) + 1) for t in missing]
+            first, last, start = self._first, self._last, self._start
+            picks = [self._evidence_frames(last[t] - first[t] + 1) for t in missing]
             bounds = np.concatenate(([0], np.cumsum([len(p) for p in picks])))
-            frames = np.concatenate([int(tl.first[t]) + p for t, p in zip(missing, picks, strict=True)])
-            index = np.concatenate([int(tl.start[t]) + p for t, p in zip(missing, picks, strict=True)])
-            x = self.points[tl.order[index]].astype(np.float64)
+            frames = np.concatenate([first[t] + p for t, p in zip(missing, picks, strict=True)])
+            index = np.concatenate([start[t] + p for t, p in zip(missing, picks, strict=True)])
+            x = self.points[self.tl.order[index]].astype(np.float64)
             held_all = self.occ[frames] >= 0
             chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))
             for t, a, b in zip(missing, bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
@@ -388,7 +391,6 @@ class FragmentLabeller:
         one rope prediction over all their frames."""
         if not pairs:
             return []
-        tl = self.tl
         fragments = [t for t, _j in pairs]
         traces = np.array([j for _t, j in pairs], dtype=np.int64)
         evidence = self.evidence_many(fragments)
@@ -403,13 +405,15 @@ class FragmentLabeller:
         broken_other = np.add.reduceat(viol_other.any(axis=1).astype(np.int64), bounds[:-1])
         results: list = [None] * len(pairs)
         judged = []  # the pairings that keep within the rope's reach: judged on the rope's prediction
-        for i, (t, j) in enumerate(pairs):
-            allowed = int(VIOLATION_SHARE * lengths[i])
-            in_way = self._held_on(j, int(tl.first[t]), int(tl.last[t]))
+        first, last = self._first, self._last
+        for i, (t, j), n, n_broken, n_broken_other in zip(
+                range(len(pairs)), pairs, lengths.tolist(), broken.tolist(), broken_other.tolist(), strict=True):
+            allowed = int(VIOLATION_SHARE * n)
+            in_way = self._held_on(j, first[t], last[t])
             if in_way:
                 # in the way on trace j itself: worth letting go only if t keeps the reach of the others
-                results[i] = (None, set()) if broken_other[i] > allowed else (None, set(in_way))
-            elif broken[i] > allowed:
+                results[i] = (None, set()) if n_broken_other > allowed else (None, set(in_way))
+            elif n_broken > allowed:
                 self.reach_refused.add((t, j))
                 fr, tr = np.nonzero(viol[bounds[i]:bounds[i + 1]])
                 results[i] = (None, set(self.occ[evidence[i][1][fr], tr].tolist()))
