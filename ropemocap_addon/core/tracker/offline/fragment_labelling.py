@@ -101,8 +101,8 @@ def _median(values: np.ndarray) -> float:
 
 def _highest_bit(words: np.ndarray) -> np.ndarray:
     """(n,) int64 the index of each word's highest set bit, -1 for 0 (words below 2**53, exact in float64:
-    frexp's exponent of 2**k is k + 1, of 0 is 0)."""
-    return np.frexp(words.astype(np.float64))[1].astype(np.int64) - 1
+    the biased exponent of a float64 in [2**k, 2**(k + 1)) is k + 1023, of 0.0 it is 0)."""
+    return np.maximum((words.astype(np.float64).view(np.int64) >> 52) - 1023, -1)
 
 
 def _lowest_bit(words: np.ndarray) -> np.ndarray:
@@ -360,7 +360,8 @@ class FragmentLabeller:
             index = np.concatenate([start[t] + p for t, p in zip(missing, picks, strict=True)])
             x = self.points[self.tl.order[index]].astype(np.float64)
             held_all = self.occ[frames] >= 0
-            chord = np.sqrt(np.sum((self.pos[frames] - x[:, None, :]) ** 2, axis=2))
+            d = self.pos[frames] - x[:, None, :]  # (n, R, 3)
+            chord = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2)  # (np.sum's order, without its cost)
             for t, a, b in zip(missing, bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
                 cache[t] = (x[a:b], frames[a:b], held_all[a:b], chord[a:b])
         return [cache[t] for t in fragments]
