@@ -169,11 +169,11 @@ def _in_order(init_points, window_points, window_positions, longest, notes, orde
     # pulls out; the median spacing stands for it (the tracking lengthens it where it sees more)
     typical = float(np.median(rest)) if len(rest) else 0.0
     bent = rest < SURELY_BENT * typical
+    notes = [n for n in notes if BENT_NOTE not in n]  # an order read again says it for itself
     if bent.any():
         rest = np.where(bent, typical, rest)
-        note = (f"init: {int(bent.sum())} spacing(s) under {SURELY_BENT:.0%} of the median seen only bent "
-                f"(taken as the median, {typical * metres_per_unit:.3f} m)")
-        notes = notes + [note] if note not in notes else notes
+        notes.append(f"init: {int(bent.sum())} spacing(s) under {SURELY_BENT:.0%} of the median {BENT_NOTE} "
+                     f"(taken as the median, {typical * metres_per_unit:.3f} m)")
     return InitResult(init_points[order], idx, pos, pos.mean(axis=0), rest, notes, longest)
 
 
@@ -181,6 +181,7 @@ def _in_order(init_points, window_points, window_positions, longest, notes, orde
 TAPING_IRREGULARITY = 0.2
 #: ... so no two neighbours are closer than this share of the spacing
 SURELY_BENT = 1.0 - 2.0 * TAPING_IRREGULARITY
+BENT_NOTE = "seen only bent"
 
 
 def order_from_motion(session, tracklets, init_points: np.ndarray, k0: int):

@@ -172,7 +172,7 @@ class FragmentLabeller:
 
     def take(self, t: int, j: int):
         """Trace j holds fragment t for its whole life."""
-        f0, f1 = int(self.tl.first[t]), int(self.tl.last[t])
+        f0, f1 = self._first[t], self._last[t]
         self.occ[f0:f1 + 1, j] = t
         if self.held_bits is not None:
             self.held_bits[f0:f1 + 1] |= np.int64(1) << j
@@ -185,7 +185,7 @@ class FragmentLabeller:
     def release(self, t: int):
         """Fragment t is no longer its trace's."""
         j = int(self.label[t])
-        f0, f1 = int(self.tl.first[t]), int(self.tl.last[t])
+        f0, f1 = self._first[t], self._last[t]
         self.occ[f0:f1 + 1, j] = -1
         if self.held_bits is not None:
             self.held_bits[f0:f1 + 1] &= ~(np.int64(1) << j)
@@ -266,9 +266,11 @@ class FragmentLabeller:
         mean = (1.0 - w) * self.pos[kb, j] + w * self.pos[ka, j]
         return mean, self.noise + 0.5 * self.accel * (k - kb) * (ka - k)
 
-    def predict(self, j: int, frames: np.ndarray):
-        """Where the rope puts trace j at `frames` (n,) increasing, from what is labelled: (mean (n, 3),
-        scale (n,)), scale = inf where nothing bears on it.
+    def predict(self, traces: list, frames: np.ndarray, bounds: np.ndarray):
+        """Where the rope puts trace j = traces[i] at frames[bounds[i]:bounds[i + 1]] (each increasing), from
+        what is labelled, for several pairings at once: (mean (n, 3), scale (n,)), scale = inf where
+        nothing bears on it. The sources that do not depend on where a fragment begins and ends are
+        computed for all frames in one go.
 
         Each source gives a position and the farthest the marker can be from it, fused by precision
         (1 / scale²):
@@ -281,12 +283,6 @@ class FragmentLabeller:
         * at the first and last of `frames`, j's own samples before and after (:meth:`_own_motion`), and
           over all frames the line between them where there are both (:meth:`_between_own`).
         """
-        return self._predict_segments([j], frames, np.array([0, len(frames)]))
-
-    def _predict_segments(self, traces: list, frames: np.ndarray, bounds: np.ndarray):
-        """:meth:`predict` of several (trace, fragment) pairings at once: pairing i's trace traces[i] at
-        frames[bounds[i]:bounds[i + 1]] (each increasing). The sources that do not depend on where a
-        fragment begins and ends are computed for all frames in one go."""
         n = len(frames)
         rows = frames
         j = np.repeat(np.asarray(traces, dtype=np.int64), np.diff(bounds))  # (n,) the trace at each row
@@ -410,7 +406,7 @@ class FragmentLabeller:
         for i, (t, j), n, n_broken, n_broken_other in zip(
                 range(len(pairs)), pairs, lengths.tolist(), broken.tolist(), broken_other.tolist(), strict=True):
             allowed = int(VIOLATION_SHARE * n)
-            in_way = self._held_on(j, first[t], last[t])
+            in_way = self.held_on(j, first[t], last[t])
             if in_way:
                 # in the way on trace j itself: worth letting go only if t keeps the reach of the others
                 results[i] = (None, set()) if n_broken_other > allowed else (None, set(in_way))
@@ -425,7 +421,7 @@ class FragmentLabeller:
         frames = np.concatenate([evidence[i][1] for i in judged])
         x = np.concatenate([evidence[i][0] for i in judged])
         seg = np.concatenate(([0], np.cumsum(lengths[judged])))
-        mean, scale = self._predict_segments(traces[judged].tolist(), frames, seg)
+        mean, scale = self.predict(traces[judged].tolist(), frames, seg)
         decisive = scale < DECISIVE * self.spacing[np.repeat(traces[judged], lengths[judged])]
         miss = np.sqrt(np.sum((x - mean) ** 2, axis=1)) / scale
         for i, a, b in zip(judged, seg[:-1].tolist(), seg[1:].tolist(), strict=True):
@@ -438,7 +434,7 @@ class FragmentLabeller:
             results[i] = (None, set()) if fit > GATE else (fit + SHORT_COST / n_dec, set())
         return results
 
-    def _held_on(self, j: int, f0: int, f1: int) -> list:
+    def held_on(self, j: int, f0: int, f1: int) -> list:
         """The fragments trace j holds in frames f0..f1 (its labelled fragments never overlap in time, so
         their lasts are in the order of their firsts)."""
         firsts, lasts = self.firsts[j], self.lasts[j]
@@ -533,7 +529,7 @@ class FragmentLabeller:
             if jj == j:  # bridged within what the marker can move
                 near = follows & (d <= self.gamma_max)
             else:  # beside it: within the rope's reach of it (those not beside it have nearer neighbours)
-                near = overlap & (d <= abs(self.arc[jj] - self.arc[j]) * (1.0 + self.stretch) + self.tol)
+                near = overlap & (d <= self.reach[j, jj])
             pairs += [(u, jj) for u in cand[near].tolist()]
         self._keep_evidence = True
         try:
@@ -635,13 +631,12 @@ class FragmentLabeller:
             return None
         js = np.array([c[0] for c in chain])
         ps = np.array([c[1] for c in chain])
-        limit = np.abs(self.arc[js][:, None] - self.arc[js][None, :]) * (1.0 + self.stretch) + self.tol
-        if (longest[np.ix_(ps, ps)] > limit).any():
+        if (longest[np.ix_(ps, ps)] > self.reach[np.ix_(js, js)]).any():
             return None
         out = [(int(j), int(cand[p])) for j, p in chain if labelled[p] < 0]
         if not out:
             return None
-        if any((self.occ[tl.first[u]:tl.last[u] + 1, j] >= 0).any() for j, u in out):
+        if any(self.held_on(j, self._first[u], self._last[u]) for j, u in out):
             return None
         return out
 
@@ -662,7 +657,7 @@ class FragmentLabeller:
             for dj in range(1, min(REACQUIRE_SKIP + 1, j) + 1):
                 i = j - dj
                 span = self.arc[j] - self.arc[i]
-                ok = (longest <= span * (1.0 + self.stretch) + self.tol) & near[j][None, :]
+                ok = (longest <= self.reach[i, j]) & near[j][None, :]
                 np.fill_diagonal(ok, False)
                 step = np.where(ok, (1.0 - np.clip(longest / span, 0.0, 1.0)) ** 2 + (dj - 1), inf)  # (b, c)
                 # per b, the best and second best a (so that c == a can take the second)

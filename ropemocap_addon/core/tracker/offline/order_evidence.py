@@ -54,8 +54,8 @@ def refused_chords(lab) -> np.ndarray:
     n = lab.n_traces
     chords = np.zeros((n, n))
     for t, j in lab.reach_refused:
-        f0, f1 = int(lab.tl.first[t]), int(lab.tl.last[t])
-        if lab.label[t] >= 0 or (lab.occ[f0:f1 + 1, j] >= 0).any() or not own_motion_marker(lab, t, j):
+        if lab.label[t] >= 0 or lab.held_on(j, int(lab.tl.first[t]), int(lab.tl.last[t])) \
+                or not own_motion_marker(lab, t, j):
             continue
         _x, _frames, _held, chord = lab.evidence(t)
         longest = np.max(np.where(np.isfinite(chord), chord, -np.inf), axis=0) - lab.noise  # (R,)
